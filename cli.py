@@ -18,8 +18,8 @@ from .model.parameters import ParameterError, load_parameter_set, parse_assignme
 #: modules with a ``register(subparsers)`` function, in help order
 COMMAND_MODULES: list[str] = [
     "nlgshimmy.cli",
-    "nlgshimmy.analysis.nonlinear_commands",
-    "nlgshimmy.analysis.linear_commands",
+    "nlgshimmy.commands.nonlinear",
+    "nlgshimmy.commands.linear",
 ]
 
 
@@ -121,7 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from .analysis.compiled import LibraryError
-    from .analysis.equilibrium import EquilibriumError
+    from .analysis.linear.equilibrium import EquilibriumError
     from .codegen.build import BuildError
 
     try:

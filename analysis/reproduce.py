@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .maps import ShimmyMap, common_points, plan_map, run_map
-from .simulate import SimulationOptions, simulate
+from .nonlinear.maps import ShimmyMap, common_points, plan_map, run_map
+from .nonlinear.simulate import SimulationOptions, simulate
 
 #: the paper's cases: name -> (model, parameter set when the base is Table 1)
 CASES = {
@@ -135,7 +135,7 @@ class Reproducer:
         """label -> (V, Fz_crit): linear5 (Case 1) and optionally the linearization of model
         ``also`` at straight rolling; None if the boundary module is missing."""
         try:
-            from .boundary import stability_boundary
+            from .linear.boundary import stability_boundary
         except ImportError:
             return None
         out = {}
@@ -178,17 +178,18 @@ def _valid(points: dict) -> dict:
 def _fig_external(r: Reproducer, quick: bool) -> None:
     """Fig 5 and Figs 8-10, by the modules that own them (skipped with a note if absent)."""
     try:
-        from .friction_figure import plot_figure5
+        from .figures.friction_figure import plot_figure5
     except ImportError:
-        r.add("Fig. 5 (missing)", [], "", "analysis.friction_figure is not installed")
+        r.add("Fig. 5 (missing)", [], "", "analysis.figures.friction_figure is not installed")
     else:
         path = plot_figure5(r.out / "fig05_coulomb_torque.png")
         r.add("Fig. 5: Coulomb torque vs sigma", [Path(path)], "python -c 'from nlgshimmy.analysis."
-              "friction_figure import plot_figure5; plot_figure5(\"fig05.png\")'", "coulomb9 T_CLM output")
+              "figures.friction_figure import plot_figure5; plot_figure5(\"fig05.png\")'",
+              "coulomb9 T_CLM output")
     try:
-        from .linear_charts import make_charts
+        from .figures.linear_charts import make_charts
     except ImportError:
-        r.add("Figs. 8-10 (missing)", [], "", "analysis.linear_charts is not installed")
+        r.add("Figs. 8-10 (missing)", [], "", "analysis.figures.linear_charts is not installed")
     else:
         lin = r.model("linear5")
         paths = make_charts(r.out / "linear", quick=quick, params=lin.param_vector(r.pset("case2")))
@@ -199,7 +200,7 @@ def _fig_external(r: Reproducer, quick: bool) -> None:
 
 
 def _fig7(r: Reproducer) -> None:
-    from .nonlinear_figures import plot_amplitude_vs_velocity
+    from .figures.nonlinear_figures import plot_amplitude_vs_velocity
 
     V = np.linspace(*r.s.v_grid[:2], r.s.n_line)
     curves, cmds = {}, []
@@ -231,7 +232,7 @@ def _boundary_figure(r: Reproducer, fig: str, cases: list[str], hist_case: str, 
                      linearize: str | None = None) -> dict:
     """Region boundaries of the maps of ``cases`` (top) and time histories of ``hist_case`` at
     the figure's one point set (bottom), common to every map drawn; returns the points."""
-    from .nonlinear_figures import plot_point_histories, plot_region_boundaries
+    from .figures.nonlinear_figures import plot_point_histories, plot_region_boundaries
 
     V = r.map(cases[0]).dataset["V"].values
     lin = r.linear_boundary(V, linearize)
@@ -257,7 +258,7 @@ def _boundary_figure(r: Reproducer, fig: str, cases: list[str], hist_case: str, 
 
 def _fig14_bottom(r: Reproducer, pts: dict, cases: list[str]) -> None:
     """Fig 14 bottom: Case 3 vs Case 4 at the points of Fig 14 top (the same point set)."""
-    from .nonlinear_figures import plot_rotational_comparison
+    from .figures.nonlinear_figures import plot_rotational_comparison
 
     files = []
     for key, pt in pts.items():
@@ -275,7 +276,7 @@ def _fig14_bottom(r: Reproducer, pts: dict, cases: list[str]) -> None:
 
 
 def _fig15(r: Reproducer) -> None:
-    from .nonlinear_figures import plot_region_boundaries
+    from .figures.nonlinear_figures import plot_region_boundaries
 
     maps = {c: r.map(c) for c in ("case4", "case4a", "case4b", "case4c")}
     path = r.out / "fig15_friction_subcases.png"

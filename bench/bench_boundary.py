@@ -21,7 +21,7 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 import nlgshimmy  # noqa: E402
-from nlgshimmy.analysis.boundary import FZ_MAX, make_slices, stability_boundary  # noqa: E402
+from nlgshimmy.analysis.linear.boundary import FZ_MAX, make_slices, stability_boundary  # noqa: E402
 
 RTOL = 1e-6
 N_V = 200

@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 import nlgshimmy
-from nlgshimmy.analysis.maps import plan_map, run_map
+from nlgshimmy.analysis.nonlinear.maps import plan_map, run_map
 
 V_RANGE = (5.0, 100.0)
 FZ_RANGE = (1e4, 2e5)

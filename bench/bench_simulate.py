@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 import nlgshimmy
-from nlgshimmy.analysis.simulate import SimulationOptions, initial_state, simulate
+from nlgshimmy.analysis.nonlinear.simulate import SimulationOptions, initial_state, simulate
 
 
 def _amp_error(m, ref) -> float:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from nlgshimmy.analysis.boundary import (
+from nlgshimmy.analysis.linear.boundary import (
     STABLE,
     BoundaryResult,
     StabilityGrid,
@@ -64,7 +64,7 @@ def test_ninth_order_boundary_uses_the_static_stroke(compiled):
     modes = {c.mode for c in res.crossings}
     assert {"torsional", "lateral"} & modes and res.status == ["crossing", "crossing"]
     c = res.critical_crossings()[0]
-    from nlgshimmy.analysis.equilibrium import solve_equilibrium
+    from nlgshimmy.analysis.linear.equilibrium import solve_equilibrium
 
     for f in (1 - 1e-4, 1 + 1e-4):
         p = m.param_vector(V=20.0, Fz=c.value * f)
@@ -238,7 +238,7 @@ def test_illinois_gives_up_where_the_function_has_no_value():
 
 
 def test_make_charts_writes_the_figures(tmp_path):
-    from nlgshimmy.analysis.linear_charts import make_charts
+    from nlgshimmy.analysis.figures.linear_charts import make_charts
 
     paths = make_charts(tmp_path, model="linear5", quick=True)
     names = {p.name for p in paths}
@@ -325,7 +325,7 @@ def test_heat_map_is_centred_at_zero_and_labels_the_zero_contour(compiled):
 
 
 def test_variation_legend_carries_units(compiled):
-    from nlgshimmy.analysis.linear_charts import boundary_family
+    from nlgshimmy.analysis.figures.linear_charts import boundary_family
 
     m = compiled("linear5")
     ax = boundary_family(m, "k_psi", [1.9e5, 3.8e5], [20.0, 40.0]).plot()

@@ -6,14 +6,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nlgshimmy.analysis.eigen import (
+from nlgshimmy.analysis.linear.eigen import (
     damping_ratio,
     frequency_hz,
     jacobian_stack,
     modal_analysis,
     sorted_eigvals,
 )
-from nlgshimmy.analysis.equilibrium import equilibrium_stack, solve_equilibrium
+from nlgshimmy.analysis.linear.equilibrium import equilibrium_stack, solve_equilibrium
 
 
 def eq27_by_hand(P: dict[str, float]) -> np.ndarray:

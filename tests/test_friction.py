@@ -11,7 +11,7 @@ import pytest
 import sympy as sp
 from scipy.integrate import solve_ivp
 
-from nlgshimmy.analysis import friction_figure as ff
+from nlgshimmy.analysis.figures import friction_figure as ff
 from nlgshimmy.model import get_model
 from nlgshimmy.model import nonlinear9 as n9
 from nlgshimmy.model import shock_absorber as sa
@@ -191,6 +191,6 @@ def test_figure5_png(tmp_path, c9):
 
 
 def test_figure_module_does_not_import_sympy():
-    code = ("import sys, nlgshimmy.analysis.friction_figure as f; "
+    code = ("import sys, nlgshimmy.analysis.figures.friction_figure as f; "
             "f.figure5_curves(source='eq19'); assert 'sympy' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True)

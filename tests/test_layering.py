@@ -32,3 +32,15 @@ def test_loading_a_built_model_needs_no_sympy(compiled):
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == "False"
+
+
+def test_no_import_cycle_between_boundary_and_charts():
+    """analysis.linear never imports the chart module (figures.axes is the shared helper)."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "analysis" / "linear"
+    for path in root.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module:
+                assert "linear_charts" not in node.module, f"{path.name} imports {node.module}"

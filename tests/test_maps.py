@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from nlgshimmy.analysis import maps
-from nlgshimmy.analysis.maps import MapError, ShimmyMap, plan_map, run_map
-from nlgshimmy.analysis.simulate import SimulationOptions
-from nlgshimmy.analysis.sweep_backends import SchedulerError
+from nlgshimmy.analysis.nonlinear import maps
+from nlgshimmy.analysis.nonlinear.maps import MapError, ShimmyMap, plan_map, run_map
+from nlgshimmy.analysis.nonlinear.simulate import SimulationOptions
+from nlgshimmy.analysis.nonlinear.sweep_backends import SchedulerError
 from nlgshimmy.cli import main
 
 SHORT = SimulationOptions(t_end=4.0, window=1.0)
@@ -128,7 +128,7 @@ def test_unreachable_scheduler_is_a_clear_error(compiled):
 def test_a_failed_scheduler_leaves_no_default_dask_client():
     from dask.distributed import default_client
 
-    from nlgshimmy.analysis.sweep_backends import make_backend
+    from nlgshimmy.analysis.nonlinear.sweep_backends import make_backend
 
     with pytest.raises(SchedulerError, match="not a dask scheduler address"):
         make_backend(scheduler="notanaddress", timeout=1.0)
@@ -160,7 +160,7 @@ def test_map_command_writes_netcdf_and_plot(tmp_path, capsys):
 
 
 def test_points_are_in_their_regions_and_figures_are_drawn(tmp_path, reference):
-    from nlgshimmy.analysis import nonlinear_figures as nf
+    from nlgshimmy.analysis.figures import nonlinear_figures as nf
 
     smap = ShimmyMap(reference)
     labels, V, F = smap.labels(), reference["V"].values, reference["Fz"].values
@@ -245,7 +245,7 @@ def test_common_points_are_valid_in_every_map_of_a_figure():
 
 
 def test_decaying_points_are_in_the_stable_region_but_never_point_a():
-    from nlgshimmy.analysis.nonlinear_figures import region_mask
+    from nlgshimmy.analysis.figures.nonlinear_figures import region_mask
 
     rows = ["RRRRRRR",
             "R.....R",

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from nlgshimmy.analysis.metrics import (
+from nlgshimmy.analysis.nonlinear.metrics import (
     CLASSES,
     NO_SHIMMY,
     MetricOptions,
@@ -17,7 +17,7 @@ from nlgshimmy.analysis.metrics import (
     half_peak_to_peak,
     response_metrics,
 )
-from nlgshimmy.analysis.simulate import SimulationResult
+from nlgshimmy.analysis.nonlinear.simulate import SimulationResult
 
 T = np.arange(0.0, 5.0, 1e-3)
 
@@ -87,7 +87,7 @@ def test_a_large_but_clearly_decaying_response_is_decaying_not_shimmy():
 
 
 def test_synthetic_decaying_response_metrics():
-    from nlgshimmy.analysis.simulate import SimulationOptions
+    from nlgshimmy.analysis.nonlinear.simulate import SimulationOptions
 
     opts = SimulationOptions(t_end=5.0, window=1.0, psi0=0.02)
     psi = 0.02 * np.exp(-0.8 * T) * np.cos(2 * np.pi * 10 * T)  # the initial disturbance dying out
@@ -130,9 +130,9 @@ def test_slowly_growing_point_is_not_called_stable(compiled):
     grows at the eigenvalue's rate: it is 'growing', not 'stable' (QA finding)."""
     import numpy as np
 
-    from nlgshimmy.analysis.eigen import sorted_eig
-    from nlgshimmy.analysis.metrics import response_metrics
-    from nlgshimmy.analysis.simulate import simulate
+    from nlgshimmy.analysis.linear.eigen import sorted_eig
+    from nlgshimmy.analysis.nonlinear.metrics import response_metrics
+    from nlgshimmy.analysis.nonlinear.simulate import simulate
 
     m = compiled("nonlinear5")
     p = m.param_vector(V=78.08, Fz=79.09e3)
@@ -148,7 +148,7 @@ def test_slowly_growing_point_is_not_called_stable(compiled):
 def test_a_short_run_at_a_stable_point_is_decaying(compiled, model):
     """V = 10 m/s, Fz = 40 kN is linearly stable, but 2 s (window t_end/3) is too short for
     psi(0) = 0.02 rad to decay below the stable amplitude: 'decaying', not rotational-dominant."""
-    from nlgshimmy.analysis.simulate import SimulationOptions, simulate
+    from nlgshimmy.analysis.nonlinear.simulate import SimulationOptions, simulate
 
     m = compiled(model)
     res = simulate(m, m.param_vector(V=10.0, Fz=40e3), SimulationOptions(t_end=2.0, window=2.0 / 3))

@@ -84,10 +84,10 @@ def test_static_equilibrium(Fz, base, compiled):
 
 @pytest.mark.parametrize("name", ["nonlinear9", "coulomb9"])
 def test_analysis_newton_finds_the_static_equilibrium(name, base, compiled):
-    """The numeric-only Newton (analysis.equilibrium, from the model's guess) lands on the
+    """The numeric-only Newton (analysis.linear.equilibrium, from the model's guess) lands on the
     model-side helper's (beta*, eta*), including loads below F0/cos(phi), where the strut
     rests on its top-out stop (eta* slightly < 0)."""
-    from nlgshimmy.analysis.equilibrium import solve_equilibrium
+    from nlgshimmy.analysis.linear.equilibrium import solve_equilibrium
 
     m = compiled(name)
     for Fz in (0.0, 900.0, 2e4, 2e5, 1e6):

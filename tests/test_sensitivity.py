@@ -9,9 +9,9 @@ import csv
 import numpy as np
 import pytest
 
-from nlgshimmy.analysis.boundary import stability_boundary
-from nlgshimmy.analysis.equilibrium import equilibrium_shift, solve_equilibrium
-from nlgshimmy.analysis.sensitivity import (
+from nlgshimmy.analysis.linear.boundary import stability_boundary
+from nlgshimmy.analysis.linear.equilibrium import equilibrium_shift, solve_equilibrium
+from nlgshimmy.analysis.linear.sensitivity import (
     SensitivityResult,
     boundary_sensitivity,
     eigenvalue_gradient,

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from nlgshimmy.analysis.simulate import SimulationOptions, StateLimits, initial_state, simulate
+from nlgshimmy.analysis.nonlinear.simulate import SimulationOptions, StateLimits, initial_state, simulate
 from nlgshimmy.cli import main
 
 
@@ -115,7 +115,7 @@ def test_simulate_command_writes_history_plot_and_metrics(tmp_path, capsys):
 
 
 def test_no_static_equilibrium_is_a_failed_run_not_an_exception(compiled, monkeypatch):
-    from nlgshimmy.analysis import equilibrium
+    from nlgshimmy.analysis.linear import equilibrium
 
     m = compiled("nonlinear9")
 
@@ -138,7 +138,7 @@ def test_window_not_inside_t_end_is_a_clear_error(tmp_path, capsys, window):
 
 
 def test_default_window_is_5s_or_a_third_of_a_short_t_end(capsys):
-    from nlgshimmy.analysis.nonlinear_commands import metrics_window
+    from nlgshimmy.commands.nonlinear import metrics_window
 
     assert metrics_window(30.0, None) == 5.0 and capsys.readouterr().err == ""
     assert metrics_window(2.0, None) == pytest.approx(2.0 / 3)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from nlgshimmy.analysis.boundary import STABLE, stability_boundary
+from nlgshimmy.analysis.linear.boundary import STABLE, stability_boundary
 from nlgshimmy.cli import main
 from nlgshimmy.model import get_model
 from nlgshimmy.model.parameters import load_parameter_set

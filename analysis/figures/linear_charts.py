@@ -15,8 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model.parameters import FAMILIES, ParameterError, specs_of
-from .boundary import BoundaryResult, stability_boundary, stability_grid
+from ...model.parameters import ParameterError, specs_of
+from ..linear.boundary import BoundaryResult, stability_boundary, stability_grid
+from .axes import new_axes, param_unit
 
 #: Figs. 9-10: baseline multipliers of the varied parameters (the paper gives no values)
 VARIATION_FACTORS: dict[str, tuple[float, ...]] = {
@@ -39,42 +40,6 @@ def check_chart_model(model) -> None:
             f"(family {model.family!r}) lacks {missing}. Use `nlgshimmy boundary` for it, e.g. "
             f"`nlgshimmy boundary --model {model.name} --along Fz --locate V --values 9000 "
             f"--out DIR`")
-
-
-def param_unit(name: str, family: str | None = None) -> str:
-    """Unit of parameter ``name`` from its family's table (first family that has it if None)."""
-    tables = [FAMILIES[family]] if family in FAMILIES else list(FAMILIES.values())
-    for specs in tables:
-        for s in specs:
-            if s.name == name:
-                return s.unit
-    return ""
-
-
-def unit_label(name: str, model: str = "", suffix: str = "") -> str:
-    """Axis label 'name [unit]' from the parameter tables."""
-    unit = param_unit(name)
-    return f"{name}{suffix} [{unit}]" if unit else name + suffix
-
-
-def set_param_axis(ax, which: str, name: str, suffix: str = "") -> None:
-    """Label the x or y axis of ``ax`` as parameter ``name``; forces [N] are shown in kN."""
-    from matplotlib.ticker import FuncFormatter
-
-    axis = ax.xaxis if which == "x" else ax.yaxis
-    unit = param_unit(name)
-    if unit == "N":
-        axis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v / 1e3:g}"))
-        unit = "kN"
-    axis.set_label_text(f"{name}{suffix} [{unit}]" if unit else name + suffix)
-
-
-def new_axes(figsize: tuple[float, float] = (6.4, 4.4)):
-    """A fresh axes on a pyplot-free Figure (save with ``ax.figure.savefig``)."""
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=figsize, layout="constrained")
-    return fig.add_subplot()
 
 
 @dataclass
@@ -104,7 +69,7 @@ class BoundaryFamily:
 def boundary_family(model, vary: str, vary_values: Sequence[float], values: Sequence[float],
                     p: Sequence[float] | None = None, **kwargs) -> BoundaryFamily:
     """``stability_boundary`` for each value of parameter ``vary`` (others at ``p``)."""
-    from .boundary import check_values, parameter_index
+    from ..linear.boundary import check_values, parameter_index
 
     p = model.param_vector() if p is None else np.asarray(p, dtype=float)
     i = parameter_index(model, vary, "varied")

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model.parameters import ParameterError
+from ...model.parameters import ParameterError
 from .boundary import DEFAULT_RTOL, STABLE, UNSTABLE, parameter_index, stability_boundary
 from .eigen import sorted_eig
 from .equilibrium import equilibrium_shift, solve_equilibrium
@@ -187,7 +187,7 @@ class SensitivityResult:
 
     def plot_along(self, ax=None, top: int = 8):
         """Normalized sensitivity of the ``top`` ranked parameters versus ``along``."""
-        from .linear_charts import new_axes, set_param_axis
+        from ..figures.axes import new_axes, set_param_axis
 
         ax = ax if ax is not None else new_axes()
         ranked = self.ranking()[:top]
@@ -215,7 +215,7 @@ class SensitivityResult:
         from matplotlib.lines import Line2D
         from matplotlib.patches import Patch
 
-        from .linear_charts import new_axes
+        from ..figures.axes import new_axes
 
         ax = ax if ax is not None else new_axes()
         rows = self.ranking(at)[:top][::-1]

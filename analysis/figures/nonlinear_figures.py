@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .metrics import NO_SHIMMY
+from ..nonlinear.metrics import NO_SHIMMY
 
 _UNITS = {"psi": "rad", "delta": "rad", "beta": "rad", "eta": "m", "lambda": "m"}
 

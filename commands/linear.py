@@ -19,9 +19,9 @@ import sys
 import time
 from pathlib import Path
 
+from ..analysis.linear.boundary import DEFAULT_BRACKETS, DEFAULT_RTOL, FZ_MAX, NEUTRAL_TOL
 from ..cli import UsageError, add_param_args, params_from_args, parse_range
 from ..model.parameters import parse_assignments
-from .boundary import DEFAULT_BRACKETS, DEFAULT_RTOL, FZ_MAX, NEUTRAL_TOL
 
 
 def parse_values(text: str, name: str) -> list[float]:
@@ -92,7 +92,7 @@ def _sweep(args):
 
 
 def _cmd_boundary(args: argparse.Namespace) -> int:
-    from .boundary import stability_boundary, stability_grid
+    from ..analysis.linear.boundary import stability_boundary, stability_grid
 
     model, values, kw = _sweep(args)
     t0 = time.perf_counter()
@@ -127,7 +127,7 @@ def _cmd_boundary(args: argparse.Namespace) -> int:
 def _cmd_sensitivity(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .sensitivity import boundary_sensitivity
+    from ..analysis.linear.sensitivity import boundary_sensitivity
 
     model, values, kw = _sweep(args)
     poi = ([n.strip() for n in args.params_of_interest.split(",") if n.strip()]
@@ -151,7 +151,7 @@ def _cmd_sensitivity(args: argparse.Namespace) -> int:
 def _cmd_charts(args: argparse.Namespace) -> int:
     import nlgshimmy
 
-    from .linear_charts import check_chart_model, make_charts
+    from ..analysis.figures.linear_charts import check_chart_model, make_charts
 
     t0 = time.perf_counter()
     model = nlgshimmy.load(args.model)

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .compiled import CompiledModel
+from ..compiled import CompiledModel
 from .metrics import CLASSES, METRIC_NAMES, METRIC_UNITS, NO_SHIMMY, MetricOptions
 from .simulate import STATUSES, SimulationOptions, simulate
 from .sweep_backends import make_backend
@@ -304,7 +304,7 @@ class ShimmyMap:
         (:func:`plot_amplitude_lines`); None (nothing drawn) for a single point."""
         sizes = self.dataset.sizes
         if sizes["V"] > 1 and sizes["Fz"] > 1:
-            from .nonlinear_figures import plot_amplitude_surfaces
+            from ..figures.nonlinear_figures import plot_amplitude_surfaces
 
             return plot_amplitude_surfaces(self, path)
         if sizes["V"] == 1 and sizes["Fz"] == 1:

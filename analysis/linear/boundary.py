@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model.parameters import ParameterError, specs_of
+from ...model.parameters import ParameterError, specs_of
 from .eigen import jacobian_stack, mode_inertias, mode_label, sorted_eig, sorted_eigvals
 from .equilibrium import equilibrium_stack
 
@@ -269,7 +269,7 @@ class BoundaryResult:
         crossing. Crossing markers are thinned to about ``max_markers`` values. Forces are
         shown in kN; the legend sits below the axes.
         """
-        from .linear_charts import new_axes, set_param_axis
+        from ..figures.axes import new_axes, set_param_axis
 
         ax = ax if ax is not None else new_axes()
         crit = self.critical()
@@ -467,7 +467,7 @@ class StabilityGrid:
         from matplotlib.colors import TwoSlopeNorm
         from matplotlib.lines import Line2D
 
-        from .linear_charts import new_axes, set_param_axis
+        from ..figures.axes import new_axes, set_param_axis
 
         ax = ax if ax is not None else new_axes()
         z = getattr(self, quantity).T

@@ -21,7 +21,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .compiled import CompiledModel
+from ..compiled import CompiledModel
 
 STATUSES = ("ok", "diverged", "failed", "state-limit")
 
@@ -136,7 +136,7 @@ class SimulationResult:
         return self.t >= self.window_start - 1e-12
 
     def metrics(self, options=None):
-        """Response metrics (:func:`nlgshimmy.analysis.metrics.response_metrics`)."""
+        """Response metrics (:func:`nlgshimmy.analysis.nonlinear.metrics.response_metrics`)."""
         from .metrics import response_metrics
 
         return response_metrics(self, options)
@@ -181,7 +181,7 @@ class SimulationResult:
 
     def plot(self, path: str | Path | None = None, states=("psi", "delta", "beta", "eta"), ax=None):
         """Time histories of the named states the model has (Figs 12-14 bottom style)."""
-        from .nonlinear_figures import plot_time_history
+        from ..figures.nonlinear_figures import plot_time_history
 
         return plot_time_history(self, path, states=states, axes=ax)
 
@@ -268,9 +268,9 @@ def initial_state(model: CompiledModel, p: np.ndarray, psi0: float = 0.02) -> np
 
 
 def equilibrium_state(model: CompiledModel, p: np.ndarray, tol: float = 1e-10) -> np.ndarray:
-    """Straight-rolling (static) equilibrium [state units]: ``analysis.equilibrium`` Newton,
+    """Straight-rolling (static) equilibrium [state units]: ``analysis.linear.equilibrium`` Newton,
     residual max|f| <= tol (relative to max(1, |f(guess)|))."""
-    from .equilibrium import solve_equilibrium
+    from ..linear.equilibrium import solve_equilibrium
 
     return solve_equilibrium(model, p, tol=tol)
 

@@ -20,7 +20,7 @@ class SchedulerError(RuntimeError):
 def worker_model(manifest_path: str):
     """The CompiledModel of ``manifest_path``, loaded once per process."""
     if manifest_path not in _MODELS:
-        from .compiled import CompiledModel
+        from ..compiled import CompiledModel
 
         _MODELS[manifest_path] = CompiledModel.from_manifest(manifest_path)
     return _MODELS[manifest_path]

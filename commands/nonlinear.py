@@ -68,8 +68,8 @@ def output_folder(path: str, option: str = "--out") -> Path:
 
 def sim_options_from_args(args: argparse.Namespace, record: str = "window"):
     """(SimulationOptions, MetricOptions) from the simulation options of ``simulate`` / ``map``."""
-    from .metrics import MetricOptions
-    from .simulate import SimulationOptions
+    from ..analysis.nonlinear.metrics import MetricOptions
+    from ..analysis.nonlinear.simulate import SimulationOptions
 
     window = metrics_window(args.t_end, args.window)
     try:
@@ -109,7 +109,7 @@ def check_no_set_of(assignments: list[str], options: dict[str, str]) -> None:
 def _cmd_simulate(args: argparse.Namespace) -> int:
     import nlgshimmy
 
-    from .simulate import simulate
+    from ..analysis.nonlinear.simulate import simulate
 
     check_no_set_of(args.assignments, {"V": "--velocity", "Fz": "--fz"})
     model = nlgshimmy.load(args.model)
@@ -148,9 +148,9 @@ def _cmd_map(args: argparse.Namespace) -> int:
 
     import nlgshimmy
 
+    from ..analysis.nonlinear.maps import PARTIAL, MapError, plan_map, run_map
+    from ..analysis.nonlinear.sweep_backends import SchedulerError
     from ..model.parameters import load_parameter_set, parse_assignments
-    from .maps import PARTIAL, MapError, plan_map, run_map
-    from .sweep_backends import SchedulerError
 
     check_no_set_of(args.assignments, {"V": "--v-range", "Fz": "--fz-range"})
     velocities = parse_range(args.v_range, "--v-range")
@@ -204,10 +204,10 @@ def parse_points(text: str | None) -> dict | None:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from ..analysis.nonlinear.maps import MapError
+    from ..analysis.nonlinear.sweep_backends import SchedulerError
+    from ..analysis.reproduce import reproduce
     from ..model.parameters import load_parameter_set, parse_assignments
-    from .maps import MapError
-    from .reproduce import reproduce
-    from .sweep_backends import SchedulerError
 
     if args.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {args.workers}")

@@ -1,0 +1,1 @@
+"""Linear analysis at straight rolling: equilibria, eigenvalues, stability boundaries, sensitivities."""
