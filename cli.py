@@ -9,9 +9,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
+import signal
 import sys
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 from .model.parameters import ParameterError, load_parameter_set, parse_assignments
 
@@ -25,6 +28,38 @@ COMMAND_MODULES: list[str] = [
 
 class UsageError(ValueError):
     """Bad command-line input (printed without a traceback)."""
+
+
+#: what argparse takes for a negative number rather than an option: -1, -1.5, -.5, -1e5, -2.5E-3, -inf
+_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-inf$")
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with no option abbreviations (``--t-e`` is an error, not ``--t-end``) and with
+    negative numbers in any float notation as values (``--fz -1e5`` reaches the range check)."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = _NEGATIVE_NUMBER
+
+
+def output_folder(path: str, option: str = "--out") -> Path:
+    """Create the output folder ``path`` and check that files can be written in it, before any
+    computing (UsageError naming ``option`` otherwise: an existing file, a read-only folder)."""
+    import tempfile
+
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{option} {path}: is an existing file, not a folder; give a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise UsageError(f"{option} {path}: cannot write to this folder "
+                         f"({exc.strerror or type(exc).__name__})") from None
+    return out
 
 
 def add_param_args(parser: argparse.ArgumentParser) -> None:
@@ -56,6 +91,8 @@ def parse_range(text: str, name: str) -> list[float]:
         a, b, n = float(parts[0]), float(parts[1]), int(parts[2])
     except ValueError:
         raise UsageError(f"{name} expects numbers a:b:n with integer n, got {text!r}") from None
+    if not (np.isfinite(a) and np.isfinite(b)):
+        raise UsageError(f"{name}: start and stop must be finite numbers, got {text!r}")
     if n < 1:
         raise UsageError(f"{name}: the count n must be >= 1, got {n}")
     if n > 1 and not a < b:
@@ -111,15 +148,41 @@ def register(sub) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="nlgshimmy", description=__doc__.splitlines()[0])
+    parser = Parser(prog="nlgshimmy", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     for mod in COMMAND_MODULES:
         importlib.import_module(mod).register(sub)
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, delivered like Ctrl-C (SIGINT) so that interrupted work is kept the same way."""
+
+
+def _raise_terminated(signum, frame) -> None:
+    raise Terminated(f"signal {signum}")
+
+
+def interrupt_exit_code(exc: BaseException) -> int:
+    """128 + the signal number: 143 for SIGTERM, 130 for Ctrl-C (SIGINT)."""
+    return 128 + (signal.SIGTERM if isinstance(exc, Terminated) else signal.SIGINT)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    import threading
+
+    handle_term = sys.platform != "win32" and threading.current_thread() is threading.main_thread()
+    # SIGTERM (kill, a batch system's stop) is handled like Ctrl-C: finished work is kept
+    old_term = signal.signal(signal.SIGTERM, _raise_terminated) if handle_term else None
+    try:
+        return _run(args)
+    finally:
+        if handle_term:
+            signal.signal(signal.SIGTERM, old_term)
+
+
+def _run(args: argparse.Namespace) -> int:
     from .analysis.compiled import LibraryError
     from .analysis.linear.equilibrium import EquilibriumError
     from .codegen.build import BuildError
@@ -130,6 +193,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"nlgshimmy {args.command}: error: {msg}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as exc:
+        print(f"nlgshimmy {args.command}: interrupted", file=sys.stderr)
+        return interrupt_exit_code(exc)
 
 
 if __name__ == "__main__":

@@ -9,10 +9,28 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
-from ..cli import UsageError, add_param_args, params_from_args, parse_range
+from ..cli import (
+    UsageError,
+    add_param_args,
+    interrupt_exit_code,
+    output_folder,
+    params_from_args,
+    parse_range,
+)
 
 #: metrics window [s] when --window is not given and --t-end is longer than it
 DEFAULT_WINDOW = 5.0
+#: exit status of ``map`` when some points failed (map.nc written; a rerun retries them)
+MAP_POINTS_FAILED = 1
+
+MAP_EPILOG = """exit status:
+  0    every point has a result (ok, diverged or state-limit points are results)
+  1    some points failed (no static equilibrium, CVODES stopped inside the limits, or a
+       worker raised or died): map.nc is written with status 'failed' there, a summary goes
+       to stderr, and running the same command again retries only those points
+  2    bad input, or --out holds another map or is in use by another run (lock)
+  130  interrupted by Ctrl-C (SIGINT), 143 by SIGTERM: finished chunks are kept in
+       OUT/partial, run the same command again to resume"""
 
 
 def _add_sim_args(p: argparse.ArgumentParser) -> None:
@@ -48,22 +66,6 @@ def metrics_window(t_end: float, window: float | None) -> float:
         raise UsageError(f"--window {window:g} s is outside its valid range (0, t_end={t_end:g}) s: the "
                          f"metrics window must end at t_end and start after the initial condition at t = 0")
     return window
-
-
-def output_folder(path: str, option: str = "--out") -> Path:
-    """Create the output folder ``path`` and check that files can be written in it (UsageError
-    naming ``option`` otherwise)."""
-    import tempfile
-
-    out = Path(path)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=out):
-            pass
-    except OSError as exc:
-        raise UsageError(f"{option} {path}: cannot write to this folder "
-                         f"({exc.strerror or type(exc).__name__})") from None
-    return out
 
 
 def sim_options_from_args(args: argparse.Namespace, record: str = "window"):
@@ -148,6 +150,7 @@ def _cmd_map(args: argparse.Namespace) -> int:
 
     import nlgshimmy
 
+    from ..analysis.nonlinear.folder_lock import FolderBusy
     from ..analysis.nonlinear.maps import PARTIAL, MapError, plan_map, run_map
     from ..analysis.nonlinear.sweep_backends import SchedulerError
     from ..model.parameters import load_parameter_set, parse_assignments
@@ -170,12 +173,12 @@ def _cmd_map(args: argparse.Namespace) -> int:
         result = run_map(plan, args.out, workers=args.workers, scheduler=args.scheduler,
                          dask_local=args.dask, chunk_size=args.chunk_size,
                          progress=not args.no_progress, timeout=args.timeout)
-    except (MapError, SchedulerError) as exc:
+    except (MapError, SchedulerError, FolderBusy) as exc:
         raise UsageError(str(exc)) from None
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         print(f"interrupted: finished points are kept in {Path(args.out) / PARTIAL}; run the same "
               f"command again to resume", file=sys.stderr)
-        return 130
+        return interrupt_exit_code(exc)
     dt = time.perf_counter() - t0
     out = Path(args.out)
     if not args.no_plot and result.plot_amplitudes(out / "amplitudes.png") is None:
@@ -185,6 +188,13 @@ def _cmd_map(args: argparse.Namespace) -> int:
     print(f"{model.name}: {plan.n_points} points ({counts}), {result.n_computed} computed"
           f"{f' and {resumed} resumed from {out / PARTIAL}' if resumed else ''} in {dt:.1f} s; "
           f"wrote {out / 'map.nc'}")
+    if result.n_failed:
+        shown = "".join(f"\n  {f}" for f in result.failures[:5])
+        more = f"\n  ... ({len(result.failures) - 5} more)" if len(result.failures) > 5 else ""
+        print(f"nlgshimmy map: {result.n_failed} of {plan.n_points} points failed (status 'failed' in "
+              f"map.nc){': chunk errors:' if result.failures else ''}{shown}{more}\nrun the same command "
+              f"again to retry the failed points (finished points are kept)", file=sys.stderr)
+        return MAP_POINTS_FAILED
     return 0
 
 
@@ -243,7 +253,9 @@ def register(sub) -> None:
     _add_sim_args(p)
     p.set_defaults(func=_cmd_simulate)
 
-    p = sub.add_parser("map", help="nonlinear shimmy map over (V, Fz), resumable, parallel")
+    p = sub.add_parser("map", help="nonlinear shimmy map over (V, Fz), resumable, parallel",
+                       description="Nonlinear shimmy map over (V, Fz): resumable, parallel.",
+                       epilog=MAP_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--model", required=True, help="model name, e.g. nonlinear5, coulomb9")
     p.add_argument("--v-range", required=True, metavar="A:B:N", help="forward velocities [m/s]")
     p.add_argument("--fz-range", required=True, metavar="A:B:N", help="vertical forces [N]")

@@ -26,8 +26,8 @@ def reference(tmp_path_factory, compiled):
     return run_map(plan, tmp_path_factory.mktemp("ref"), progress=False, chunk_size=2).dataset
 
 
-class _Interrupt(Exception):
-    pass
+class _Interrupt(KeyboardInterrupt):
+    """Ctrl-C in the middle of a map (an exception of a chunk is a failed chunk, not an interrupt)."""
 
 
 def test_interrupted_map_resumes_exactly_without_recomputing(tmp_path, compiled, monkeypatch, reference):

@@ -3,19 +3,24 @@
 ``run_map`` simulates each grid point with the paper's protocol (:mod:`.simulate`), computes
 its metrics (:mod:`.metrics`) and returns a :class:`ShimmyMap`. With an output folder it is
 resumable: each finished chunk of points is written at once to ``DIR/partial/chunk-*.npz``
-(atomic rename), next to ``DIR/partial/spec.json`` (the settings' fingerprint). Running the
-same map again computes only the points that are missing and assembles ``DIR/map.nc``, which
-is identical to the result of an uninterrupted run. Chunks run serially, on local processes
-or on dask (:mod:`.sweep_backends`), with a tqdm progress bar (points and rate).
+(atomic rename), next to ``DIR/partial/spec.json`` (the settings' fingerprint). Every chunk
+also carries the fingerprint it was computed with, checked on load: a chunk of other settings
+is refused, a corrupt one is named, set aside (``.corrupt``) and recomputed. Running the same
+map again computes only the points that are missing or failed and assembles ``DIR/map.nc``,
+which is identical to the result of an uninterrupted run. A lock on ``DIR``
+(:mod:`.folder_lock`) keeps a second run off the same folder. Chunks run serially, on local
+processes or on dask (:mod:`.sweep_backends`), with a tqdm progress bar (points and rate).
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
 import platform
+import sys
+import uuid
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,7 +29,7 @@ import numpy as np
 from ..compiled import CompiledModel
 from .metrics import CLASSES, METRIC_NAMES, METRIC_UNITS, NO_SHIMMY, MetricOptions
 from .simulate import STATUSES, SimulationOptions, simulate
-from .sweep_backends import make_backend
+from .sweep_backends import ChunkFailure, make_backend
 
 MAP_FILE = "map.nc"
 PARTIAL = "partial"
@@ -90,8 +95,8 @@ class MapPlan:
     def fingerprint(self) -> dict:
         return {"model": self.model.name, "model_hash": self.model.hash,
                 "V": self.velocities.tolist(), "Fz": self.forces.tolist(),
-                "p_base": self.p_base.tolist(), "simulation": self.sim.to_attrs(),
-                "metrics": self.met.to_attrs()}
+                "parameters": dict(zip(self.model.param_names, self.p_base.tolist(), strict=True)),
+                "simulation": self.sim.to_attrs(), "metrics": self.met.to_attrs()}
 
 
 def compute_chunk(manifest: str, chunk_id: int, P: np.ndarray, sim: SimulationOptions,
@@ -113,41 +118,93 @@ def compute_chunk(manifest: str, chunk_id: int, P: np.ndarray, sim: SimulationOp
     return out
 
 
+RECORD_KEYS = ("metrics", "status", "classification", "t_stop")
+FAILED = STATUSES.index("failed")
+
+
+def _fingerprint_text(fingerprint: dict) -> str:
+    return json.dumps(fingerprint, sort_keys=True, default=float)
+
+
+def _changes(old: dict, new: dict) -> str:
+    """What differs between two fingerprints, each entry as ``name old -> new``."""
+    changed = [_describe_change(k, old.get(k), new.get(k))
+               for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
+    hint = ("; model_hash changes when the model is rebuilt"
+            if old.get("model_hash") != new.get("model_hash") else "")
+    return "; ".join(changed) + hint
+
+
 class PartialStore:
-    """Finished chunks of one map in ``DIR/partial`` (atomic writes; safe to interrupt)."""
+    """Finished chunks of one map in ``DIR/partial`` (atomic writes; safe to interrupt).
+
+    Each chunk file holds its points' records and the settings fingerprint they were computed
+    with; :meth:`load` refuses a chunk of other settings (:class:`MapError` naming the file and
+    what changed), sets a corrupt one aside as ``<name>.corrupt`` with a message (its points
+    are recomputed) and leaves out failed points (retried).
+    """
 
     def __init__(self, folder: Path, fingerprint: dict):
         self.folder = folder / PARTIAL
         self.folder.mkdir(parents=True, exist_ok=True)
+        self.fingerprint = fingerprint
+        self.text = _fingerprint_text(fingerprint)
         spec = self.folder / "spec.json"
-        text = json.dumps(fingerprint, sort_keys=True, default=float)
-        if spec.exists() and spec.read_text() != text:
-            old, new = json.loads(spec.read_text()), json.loads(text)
-            changed = [_describe_change(k, old.get(k), new.get(k))
-                       for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
-            hint = ("; model_hash changes when the model is rebuilt"
-                    if old.get("model_hash") != new.get("model_hash") else "")
-            raise MapError(f"{folder} holds a map with different settings (changed: {'; '.join(changed)}"
-                           f"{hint}); use another --out folder or delete {self.folder}")
+        if spec.exists():
+            try:
+                old = json.loads(spec.read_text())
+            except (ValueError, UnicodeDecodeError):
+                old = None
+            if not isinstance(old, dict):
+                _set_aside(spec, "is not a settings fingerprint (corrupt)")
+            elif _fingerprint_text(old) != self.text:
+                raise MapError(f"{folder} holds a map with different settings (changed: "
+                               f"{_changes(old, fingerprint)}); use another --out folder or delete "
+                               f"{self.folder}")
         if not spec.exists():
-            _atomic_write(spec, text.encode())
-        self.digest = hashlib.sha256(text.encode()).hexdigest()[:12]
+            _atomic_write(spec, self.text.encode())
 
-    def load(self) -> dict[int, dict]:
-        """point index -> record, from every chunk file present."""
+    def load(self, n_points: int) -> dict[int, dict]:
+        """point index -> record of every finished (not failed) point in the chunk files."""
         done: dict[int, dict] = {}
         for f in sorted(self.folder.glob("chunk-*.npz")):
-            with np.load(f) as z:
-                for j, idx in enumerate(z["index"]):
-                    done[int(idx)] = {k: z[k][j] for k in ("metrics", "status", "classification", "t_stop")}
+            try:
+                with np.load(f) as z:
+                    text = str(z["fingerprint"]) if "fingerprint" in z.files else None
+                    chunk = {k: z[k] for k in ("index", *RECORD_KEYS)}
+            except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+                _set_aside(f, f"cannot be read ({type(exc).__name__}: {exc}); its points are recomputed")
+                continue
+            if text != self.text:
+                what = ("carries no settings fingerprint (written by an older nlgshimmy)" if text is None
+                        else f"was computed with other settings (changed: "
+                             f"{_changes(json.loads(text), self.fingerprint)})")
+                raise MapError(f"chunk {f} {what}; use another --out folder or delete {self.folder}")
+            index = chunk["index"]
+            if index.ndim != 1 or index.size == 0 or index.min() < 0 or index.max() >= n_points or any(
+                    chunk[k].shape[0] != index.size for k in RECORD_KEYS):
+                _set_aside(f, "has inconsistent contents; its points are recomputed")
+                continue
+            for j, idx in enumerate(index):
+                if int(chunk["status"][j]) != FAILED:  # a failed point is retried
+                    done[int(idx)] = {k: chunk[k][j] for k in RECORD_KEYS}
         return done
 
-    def save(self, chunk_id: int, index: np.ndarray, result: dict) -> None:
+    def save(self, index: np.ndarray, result: dict) -> None:
         import io
 
         buf = io.BytesIO()
-        np.savez(buf, index=index, **result)
-        _atomic_write(self.folder / f"chunk-{int(index[0]):08d}-{chunk_id:06d}.npz", buf.getvalue())
+        np.savez(buf, index=index, fingerprint=np.array(self.text), **result)
+        # a unique name: a retried point never overwrites the chunk of its finished neighbours
+        name = f"chunk-{int(index[0]):08d}-{uuid.uuid4().hex[:12]}.npz"
+        _atomic_write(self.folder / name, buf.getvalue())
+
+
+def _set_aside(path: Path, why: str) -> None:
+    """Rename a bad partial file to ``<name>.corrupt`` (kept for inspection), saying so."""
+    aside = path.with_name(path.name + ".corrupt")
+    os.replace(path, aside)
+    print(f"nlgshimmy map: warning: {path} {why}; moved to {aside.name}", file=sys.stderr)
 
 
 def _short(value) -> str:
@@ -157,12 +214,15 @@ def _short(value) -> str:
     return json.dumps(value, default=float)
 
 
+def _number(value) -> str:
+    return f"{value:g}" if isinstance(value, int | float) else "(none)" if value is None else str(value)
+
+
 def _describe_change(key: str, old, new) -> str:
     """``key`` (and for settings dicts, which entries) with old -> new values, briefly."""
-    if key == "p_base":
-        return "parameters"
     if isinstance(old, dict) and isinstance(new, dict):
-        subs = [f"{k} {_short(old.get(k))} -> {_short(new.get(k))}"
+        subs = [f"{k}: {_number(old.get(k))} -> {_number(new.get(k))}" if key == "parameters" else
+                f"{k} {_short(old.get(k))} -> {_short(new.get(k))}"
                 for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
         return f"{key} ({', '.join(subs)})"
     return f"{key} {_short(old)} -> {_short(new)}" if key != "model_hash" else key
@@ -197,15 +257,35 @@ def plan_map(model: CompiledModel, velocities, forces, pset=None, overrides: dic
 def run_map(plan: MapPlan, out_dir: str | Path | None = None, workers: int = 1,
             scheduler: str | None = None, dask_local: bool = False, chunk_size: int | None = None,
             progress: bool = True, timeout: float = 10.0) -> ShimmyMap:
-    """Compute (or resume) the map of ``plan``; with ``out_dir`` persist and write ``map.nc``."""
-    from tqdm import tqdm
+    """Compute (or resume) the map of ``plan``; with ``out_dir`` persist and write ``map.nc``.
+
+    Points whose run failed (status ``failed``: no equilibrium, CVODES stopped inside the
+    limits) or whose chunk raised or lost its worker are in the map with status ``failed``;
+    ``ShimmyMap.failures`` lists the chunk errors, and a rerun retries those points. With
+    ``out_dir`` the folder is locked for the run (:class:`.folder_lock.FolderBusy` if another
+    run holds it)."""
+    from .folder_lock import FolderLock
 
     if chunk_size is not None and chunk_size < 1:
         raise MapError(f"chunk_size = {chunk_size} points per task is outside its valid range: "
                        f"an integer >= 1 (or None: automatic)")
-    store = PartialStore(Path(out_dir), plan.fingerprint()) if out_dir is not None else None
-    done = store.load() if store else {}
+    if out_dir is None:
+        return _compute(plan, None, workers, scheduler, dask_local, chunk_size, progress, timeout)
+    out_dir = Path(out_dir)
+    with FolderLock(out_dir):
+        shimmy = _compute(plan, PartialStore(out_dir, plan.fingerprint()), workers, scheduler,
+                          dask_local, chunk_size, progress, timeout)
+        shimmy.save(out_dir / MAP_FILE)
+    return shimmy
+
+
+def _compute(plan: MapPlan, store: PartialStore | None, workers: int, scheduler: str | None,
+             dask_local: bool, chunk_size: int | None, progress: bool, timeout: float) -> ShimmyMap:
+    from tqdm import tqdm
+
+    done = store.load(plan.n_points) if store else {}
     missing = np.array([i for i in range(plan.n_points) if i not in done], dtype=np.int64)
+    failures: list[str] = []
     if missing.size:
         n_par = max(workers, 1)
         cs = chunk_size or int(max(1, min(64, math.ceil(missing.size / (8 * n_par)))))
@@ -215,20 +295,32 @@ def run_map(plan: MapPlan, out_dir: str | Path | None = None, workers: int = 1,
         bar = tqdm(total=plan.n_points, initial=plan.n_points - missing.size, unit="pt",
                    desc=f"{plan.model.name} map", disable=not progress, smoothing=0.1)
         try:
-            for cid, result in backend.run(_task(), manifest_path(plan.model), tasks):
-                if store:
-                    store.save(cid, pieces[cid], result)
+            for cid, outcome in backend.run(_task(), manifest_path(plan.model), tasks):
+                if isinstance(outcome, ChunkFailure):  # not saved: its points are retried on resume
+                    failures.append(f"points {_index_text(pieces[cid])}: {outcome.message}")
+                    outcome = _failed_records(len(pieces[cid]))
+                elif store:
+                    store.save(pieces[cid], outcome)
                 for j, idx in enumerate(pieces[cid]):
-                    done[int(idx)] = {k: result[k][j] for k in result}
+                    done[int(idx)] = {k: outcome[k][j] for k in RECORD_KEYS}
                 bar.update(len(pieces[cid]))
         finally:
             bar.close()
             backend.close()
     shimmy = ShimmyMap(_assemble(plan, done))
     shimmy.n_computed = int(missing.size)
-    if out_dir is not None:
-        shimmy.save(Path(out_dir) / MAP_FILE)
+    shimmy.failures = failures
     return shimmy
+
+
+def _failed_records(k: int) -> dict[str, np.ndarray]:
+    """Records of k points whose chunk did not return: status and class ``failed``, NaN metrics."""
+    return {"metrics": np.full((k, len(METRIC_NAMES)), math.nan), "status": np.full(k, FAILED, np.int8),
+            "classification": np.full(k, CLASSES.index("failed"), np.int8), "t_stop": np.zeros(k)}
+
+
+def _index_text(index: np.ndarray) -> str:
+    return f"{index[0]}..{index[-1]}" if index.size > 1 else f"{index[0]}"
 
 
 def _task():
@@ -265,6 +357,12 @@ class ShimmyMap:
     def __init__(self, dataset):
         self.dataset = dataset
         self.n_computed: int | None = None  # points computed by the run that made it (rest resumed)
+        self.failures: list[str] = []  # chunk errors of that run (points retried on resume)
+
+    @property
+    def n_failed(self) -> int:
+        """Points with status ``failed`` (retried when the map is run again)."""
+        return int(np.count_nonzero(self.dataset["status"].values == FAILED))
 
     @classmethod
     def load(cls, path: str | Path) -> ShimmyMap:

@@ -15,6 +15,7 @@ the model's valid range stops early and ends with a status, never with NaN sampl
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -187,7 +188,18 @@ class SimulationResult:
 
 
 # --- the integrator -----------------------------------------------------------------------
-_INTEGRATORS: dict = {}
+#: per-thread caches (CasADi integrators and mapped functions keep per-instance work memory:
+#: threads of one process, e.g. a dask worker's, must not share them)
+_CACHES = threading.local()
+
+
+def _cache(name: str) -> dict:
+    """This thread's cache ``name`` (created empty on first use)."""
+    cache = getattr(_CACHES, name, None)
+    if cache is None:
+        cache = {}
+        setattr(_CACHES, name, cache)
+    return cache
 
 
 def _integrator(model: CompiledModel, duration: float, rate: float, opts: SimulationOptions):
@@ -195,13 +207,14 @@ def _integrator(model: CompiledModel, duration: float, rate: float, opts: Simula
     n = max(1, int(round(duration * rate)))
     key = (model.hash, str(model.library_path), round(duration, 12), n, opts.method,
            opts.reltol, opts.abstol, opts.max_steps)
-    if key not in _INTEGRATORS:
+    integrators = _cache("integrators")
+    if key not in integrators:
         grid = np.linspace(duration / n, duration, n)
         cv = {"reltol": opts.reltol, "abstol": opts.abstol, "max_num_steps": opts.max_steps,
               "linear_multistep_method": opts.method}
         integ = ca.integrator("shimmy", "cvodes", model.casadi_function("dae"), 0.0, grid, cv)
-        _INTEGRATORS[key] = (integ, grid)
-    return _INTEGRATORS[key]
+        integrators[key] = (integ, grid)
+    return integrators[key]
 
 
 def _segments(opts: SimulationOptions) -> list[tuple[float, float, float]]:
@@ -246,18 +259,16 @@ def _near_limits(model: CompiledModel, x: np.ndarray, lim: StateLimits) -> bool:
                for n, b in lim.state_abs_max.items() if n in model.state_names)
 
 
-_OUT_MAPS: dict = {}
-
-
 def outputs_along(model: CompiledModel, x: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Model outputs [ny, k] at the samples x [n, k] (one mapped CasADi call)."""
     k = x.shape[1]
     if not model.output_names or k == 0:
         return np.zeros((len(model.output_names), k))
     key = (str(model.library_path), k)
-    if key not in _OUT_MAPS:
-        _OUT_MAPS[key] = model.casadi_function("out").map(k, [False, True], [False])  # p shared
-    return np.asarray(_OUT_MAPS[key](x, p)).reshape(-1, k)
+    out_maps = _cache("out_maps")
+    if key not in out_maps:
+        out_maps[key] = model.casadi_function("out").map(k, [False, True], [False])  # p shared
+    return np.asarray(out_maps[key](x, p)).reshape(-1, k)
 
 
 def initial_state(model: CompiledModel, p: np.ndarray, psi0: float = 0.02) -> np.ndarray:

@@ -1,34 +1,80 @@
 """Where map chunks run: in process, on local processes, or on a dask.distributed cluster.
 
 Every backend runs ``task(manifest_path, chunk_id, P, sim, met)`` for each chunk and yields
-``(chunk_id, result)`` as chunks finish. Workers load the compiled model by its manifest path
-once per process (:func:`worker_model`), so nothing but a path crosses process boundaries.
+``(chunk_id, outcome)`` as chunks finish: the task's result, or a :class:`ChunkFailure` when
+the task raised or its worker died (the map then counts those points as failed and retries
+them on resume). Workers load the compiled model by its manifest path once per thread
+(:func:`worker_model`: a CompiledModel calls through preallocated buffers and is not
+thread-safe, and a dask worker runs several threads), so nothing but a path crosses process
+boundaries. Local pool workers die with the map process (Linux: ``PR_SET_PDEATHSIG``), also
+when it is killed with SIGKILL.
 """
 
 from __future__ import annotations
 
 import os
+import signal
+import sys
+import threading
+import time
 from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
 
-_MODELS: dict = {}
+_LOCAL = threading.local()  # per-thread: manifest path -> CompiledModel
+
+#: seconds between the "waiting: no dask worker" messages while no worker is connected
+WAIT_REPORT_INTERVAL = 30.0
 
 
 class SchedulerError(RuntimeError):
     """A dask scheduler could not be reached."""
 
 
+@dataclass(frozen=True)
+class ChunkFailure:
+    """A chunk whose task raised, or whose worker died: ``message`` says which and why."""
+
+    message: str
+
+
 def worker_model(manifest_path: str):
-    """The CompiledModel of ``manifest_path``, loaded once per process."""
-    if manifest_path not in _MODELS:
+    """The CompiledModel of ``manifest_path``, loaded once per thread (one per dask worker
+    thread: the model's preallocated call buffers must not be shared between threads)."""
+    models = getattr(_LOCAL, "models", None)
+    if models is None:
+        models = _LOCAL.models = {}
+    if manifest_path not in models:
         from ..compiled import CompiledModel
 
-        _MODELS[manifest_path] = CompiledModel.from_manifest(manifest_path)
-    return _MODELS[manifest_path]
+        models[manifest_path] = CompiledModel.from_manifest(manifest_path)
+    return models[manifest_path]
 
 
-def _init_worker(manifest_path: str) -> None:
+def die_with_parent(parent_pid: int) -> None:
+    """Ask the kernel to SIGTERM this process when its parent dies (Linux prctl
+    PR_SET_PDEATHSIG; elsewhere a no-op), and exit at once if the parent is already gone."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        PR_SET_PDEATHSIG = 1
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+        except (OSError, AttributeError):
+            return
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(1)
+
+
+def _init_worker(manifest_path: str, parent_pid: int | None = None) -> None:
+    if parent_pid is not None:
+        die_with_parent(parent_pid)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     worker_model(manifest_path)
+
+
+def _failure(exc: BaseException) -> ChunkFailure:
+    text = str(exc).strip().splitlines()
+    return ChunkFailure(f"{type(exc).__name__}: {text[-1] if text else ''}".rstrip(": "))
 
 
 class SerialBackend:
@@ -38,7 +84,11 @@ class SerialBackend:
 
     def run(self, task: Callable, manifest: str, chunks: Iterable[tuple]) -> Iterator[tuple]:
         for chunk_id, *args in chunks:
-            yield chunk_id, task(manifest, chunk_id, *args)
+            try:
+                outcome = task(manifest, chunk_id, *args)
+            except Exception as exc:
+                outcome = _failure(exc)
+            yield chunk_id, outcome
 
     def close(self) -> None:
         pass
@@ -58,11 +108,12 @@ class ProcessBackend:
 
         ctx = mp.get_context("spawn")  # no fork of a process holding CasADi / threads
         pool = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_init_worker,
-                                   initargs=(manifest,))
+                                   initargs=(manifest, os.getpid()))
         futures = {pool.submit(task, manifest, cid, *args): cid for cid, *args in chunks}
         try:
             for fut in as_completed(futures):
-                yield futures[fut], fut.result()
+                exc = fut.exception()
+                yield futures[fut], (fut.result() if exc is None else _failure(exc))
         except BaseException:  # interrupt: drop queued chunks, stop the running ones
             workers = list(pool._processes.values()) if getattr(pool, "_processes", None) else []
             pool.shutdown(wait=False, cancel_futures=True)
@@ -108,12 +159,44 @@ class DaskBackend:
         for cid, *args in chunks:
             fut = self.client.submit(task, manifest, cid, *args, pure=False)
             futures[fut] = cid
+        pending = set(futures)
+        stop = threading.Event()
+        watch = threading.Thread(target=self._report_waiting, args=(pending, stop), daemon=True)
+        watch.start()
         try:
             for fut in as_completed(list(futures), loop=self.client.loop):
-                yield futures[fut], fut.result()
+                pending.discard(fut)
+                if fut.status == "finished":
+                    yield futures[fut], fut.result()
+                else:  # "error" (raised, or the worker died: KilledWorker) or "cancelled"
+                    exc = fut.exception() if fut.status == "error" else None
+                    yield futures[fut], (_failure(exc) if exc is not None
+                                         else ChunkFailure(f"task {fut.status}"))
         except BaseException:
             self.client.cancel(list(futures))
             raise
+        finally:
+            stop.set()
+
+    def _report_waiting(self, pending: set, stop: threading.Event) -> None:
+        """Say on stderr, every WAIT_REPORT_INTERVAL s, that the map is waiting while the
+        scheduler has no worker (instead of hanging silently)."""
+        where = f"the scheduler at {self.address}" if self.address else "the local dask cluster"
+        last = time.monotonic()
+        while not stop.wait(min(1.0, WAIT_REPORT_INTERVAL)):
+            if time.monotonic() - last < WAIT_REPORT_INTERVAL:
+                continue
+            last = time.monotonic()
+            try:
+                n_workers = len(self.client.scheduler_info().get("workers", {}))
+            except Exception:  # scheduler gone: say so
+                n_workers = -1
+            if n_workers > 0 or stop.is_set():
+                continue
+            why = "no dask worker is connected to" if n_workers == 0 else "cannot reach"
+            print(f"nlgshimmy map: waiting: {why} {where}; {len(pending)} chunk(s) pending "
+                  f"(start a worker with `dask worker {self.address or 'ADDRESS'}`, or press Ctrl-C: "
+                  f"finished chunks are kept)", file=sys.stderr, flush=True)
 
     def close(self) -> None:
         self.client.close()
