@@ -135,7 +135,8 @@ def test_a_chunk_of_other_settings_is_refused_without_spec_json(tmp_path, compil
 def test_the_resume_refusal_names_the_changed_parameters(tmp_path, compiled):
     m = compiled("nonlinear5")
     run_map(plan_map(m, [20.0], [5e4], sim=SHORT), tmp_path, progress=False)
-    with pytest.raises(MapError, match=r"changed: parameters \(c_psi: [\d.]+ -> 7, k_psi: 380000 -> 200000\)"):
+    changed = r"changed: parameters \(c_psi: [\d.]+ -> 7, k_psi: 380000 -> 200000\)"
+    with pytest.raises(MapError, match=changed):
         run_map(plan_map(m, [20.0], [5e4], overrides={"k_psi": 2e5, "c_psi": 7.0}, sim=SHORT), tmp_path,
                 progress=False)
 
