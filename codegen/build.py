@@ -225,13 +225,19 @@ def ensure_built(model, force: bool = False, root: Path | None = None) -> Manife
         sym, fp, derive_s = model, "", 0.0
         entry = read_manifest(sym.name, root)
     h = content_hash(sym)
-    if not force and _up_to_date(entry, None, h):
-        if fp and entry.source_fingerprint != fp:  # e.g. a comment edit: same equations
-            entry.source_fingerprint = fp
-            entry.write(root / sym.name / MANIFEST)
-        entry.action = "up-to-date"
-        return entry
-    entry = _build(sym, h, fp, root, derive_s)
+    try:
+        if not force and _up_to_date(entry, None, h):
+            if fp and entry.source_fingerprint != fp:  # e.g. a comment edit: same equations
+                entry.source_fingerprint = fp
+                entry.write(root / sym.name / MANIFEST)
+            entry.action = "up-to-date"
+            return entry
+        entry = _build(sym, h, fp, root, derive_s)
+    except OSError as exc:  # a read-only folder, a file where the folder should be, a full disk
+        where = f"${ENV_DIR}" if os.environ.get(ENV_DIR) else "the generated folder"
+        raise BuildError(f"cannot write the generated model code of {sym.name} to {where} = {root} "
+                         f"({exc.strerror or type(exc).__name__}: {exc.filename or root}); set {ENV_DIR} "
+                         f"to a writable folder") from None
     entry.action = "built"
     return entry
 

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 from ..analysis.linear.boundary import DEFAULT_BRACKETS, DEFAULT_RTOL, FZ_MAX, NEUTRAL_TOL
-from ..cli import UsageError, add_param_args, params_from_args, parse_range
+from ..cli import UsageError, add_param_args, output_folder, params_from_args, parse_range
 from ..model.parameters import parse_assignments
 
 
@@ -84,6 +84,7 @@ def _sweep(args):
     _, p = params_from_args(args, model)
     values = (parse_values(args.values, "--values") if args.values is not None
               else parse_range(args.range_, "--range"))
+    output_folder(args.out)  # before computing: an existing file or a read-only folder is refused
     kw = {"along": args.along, "locate": args.locate, "p": p, "n_bracket": args.brackets,
           "rtol": args.rtol, "neutral_tol": args.neutral_tol}
     if args.locate_range:
@@ -94,6 +95,9 @@ def _sweep(args):
 def _cmd_boundary(args: argparse.Namespace) -> int:
     from ..analysis.linear.boundary import stability_boundary, stability_grid
 
+    if args.heatmap != 0 and args.heatmap < 2:
+        raise UsageError(f"--heatmap {args.heatmap} is outside its valid range: 0 (no heat map) or an "
+                         f"integer >= 2 (points of the located parameter)")
     model, values, kw = _sweep(args)
     t0 = time.perf_counter()
     res = stability_boundary(model, values, **kw)
@@ -130,6 +134,11 @@ def _cmd_sensitivity(args: argparse.Namespace) -> int:
     from ..analysis.linear.sensitivity import boundary_sensitivity
 
     model, values, kw = _sweep(args)
+    if args.at is not None and not np.any(np.isclose(values, args.at, rtol=1e-12, atol=0.0)):
+        # rank where it is asked: compute that row too (never another row's numbers)
+        print(f"note: --at {args.at:g} is not among the swept values of {args.along}; "
+              f"added it to the sweep", file=sys.stderr)
+        values = sorted([*values, args.at])
     poi = ([n.strip() for n in args.params_of_interest.split(",") if n.strip()]
            if args.params_of_interest else None)
     res = boundary_sensitivity(model, values, params_of_interest=poi, **kw)
@@ -157,6 +166,7 @@ def _cmd_charts(args: argparse.Namespace) -> int:
     model = nlgshimmy.load(args.model)
     check_chart_model(model)
     _, p = params_from_args(args, model)
+    output_folder(args.out)
     paths = make_charts(args.out, model=args.model, quick=args.quick, params=p)
     print(f"wrote {len(paths)} charts in {time.perf_counter() - t0:.1f} s:")
     for p in paths:
@@ -175,7 +185,9 @@ def register(sub) -> None:
     p.add_argument("--params-of-interest", default=None, metavar="a,b,...",
                    help="parameters to rank (default: all but P1 and P2, which are operating "
                         "conditions)")
-    p.add_argument("--at", type=float, default=None, help="rank at this P1 value (default: mean)")
+    p.add_argument("--at", type=float, default=None,
+                   help="rank at this P1 value, computed there (added to the sweep if it is not in "
+                        "it); default: the mean over the sweep")
     p.set_defaults(func=_cmd_sensitivity)
     p = sub.add_parser("charts", help="the seed's Case-1 charts (Figs. 8-10, heat map) as PNGs")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")

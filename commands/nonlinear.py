@@ -20,6 +20,9 @@ from ..cli import (
 
 #: metrics window [s] when --window is not given and --t-end is longer than it
 DEFAULT_WINDOW = 5.0
+#: --max-memory default [MB]: analysis.nonlinear.simulate.DEFAULT_MAX_MEMORY (not imported here: the
+#: parser is built without loading CasADi; a test keeps the two equal)
+DEFAULT_MAX_MEMORY_MB = 2000.0
 #: exit status of ``map`` when some points failed (map.nc written; a rerun retries them)
 MAP_POINTS_FAILED = 1
 
@@ -111,16 +114,22 @@ def check_no_set_of(assignments: list[str], options: dict[str, str]) -> None:
 def _cmd_simulate(args: argparse.Namespace) -> int:
     import nlgshimmy
 
-    from ..analysis.nonlinear.simulate import simulate
+    from ..analysis.nonlinear.simulate import MemoryLimitError, check_memory, simulate
 
     check_no_set_of(args.assignments, {"V": "--velocity", "Fz": "--fz"})
+    if not (args.max_memory > 0 and math.isfinite(args.max_memory)):
+        raise UsageError(f"--max-memory {args.max_memory:g} MB is outside its valid range (0, inf) MB")
     model = nlgshimmy.load(args.model)
     overrides = [f"V={args.velocity}", f"Fz={args.fz}"]
     args.assignments = [*args.assignments, *overrides]
     pset, p = params_from_args(args, model)
     sim, met = sim_options_from_args(args, record="full")
+    try:
+        check_memory(model, sim, args.max_memory * 1e6)
+    except MemoryLimitError as exc:
+        raise UsageError(str(exc).replace("max_memory", "--max-memory").replace("t_end", "--t-end")) from None
     out = output_folder(args.out)
-    result = simulate(model, p, sim)
+    result = simulate(model, p, sim, max_memory=args.max_memory * 1e6, progress=not args.no_progress)
     written = [result.save(out / f"history.{args.format}")]
     plot = out / "history.png"
     if result.t.size > 1:  # a run that did not start (no equilibrium) has nothing to draw
@@ -214,6 +223,7 @@ def parse_points(text: str | None) -> dict | None:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from ..analysis.nonlinear.folder_lock import FolderBusy
     from ..analysis.nonlinear.maps import MapError
     from ..analysis.nonlinear.sweep_backends import SchedulerError
     from ..analysis.reproduce import reproduce
@@ -229,11 +239,12 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         if overrides:
             base = base.with_values(**overrides)
             ref += "".join(f" --set {a}" for a in args.assignments)
+    output_folder(args.out)
     try:
         index = reproduce(args.out, quick=args.quick, workers=args.workers, scheduler=args.scheduler,
                           progress=not args.no_progress, points=parse_points(args.points),
                           base=base, base_ref=ref)
-    except (MapError, SchedulerError) as exc:
+    except (MapError, SchedulerError, FolderBusy) as exc:
         raise UsageError(str(exc)) from None
     print(f"wrote {index}")
     return 0
@@ -248,6 +259,10 @@ def register(sub) -> None:
     p.add_argument("--velocity", type=float, required=True, help="forward velocity V [m/s]")
     p.add_argument("--fz", type=float, required=True, help="vertical force Fz [N]")
     p.add_argument("--format", choices=("csv", "nc"), default="csv", help="time-history file format")
+    p.add_argument("--max-memory", type=float, default=DEFAULT_MAX_MEMORY_MB, metavar="MB",
+                   help=f"refuse a run whose history (1 kHz samples x (time, states, outputs) x 8 B) "
+                        f"would exceed this [MB] (default {DEFAULT_MAX_MEMORY_MB:g})")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on long runs")
     p.add_argument("--out", required=True, help="output folder")
     add_param_args(p)
     _add_sim_args(p)

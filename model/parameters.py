@@ -228,13 +228,22 @@ def builtin_sets() -> list[str]:
 
 
 def _read_toml(path: Path) -> dict:
+    if path.is_dir():
+        raise ParameterError(f"parameter file {str(path)!r} is a folder; give a TOML file "
+                             f"(or a built-in set: {builtin_sets()})")
     try:
         with open(path, "rb") as fh:
             return tomllib.load(fh)
     except FileNotFoundError:
         raise ParameterError(f"parameter file {str(path)!r} does not exist") from None
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"parameter file {str(path)!r} is not UTF-8 text (TOML must be UTF-8): "
+                             f"byte {exc.object[exc.start:exc.start + 1]!r} at offset {exc.start}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"parameter file {str(path)!r} is not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise ParameterError(f"parameter file {str(path)!r} cannot be read: "
+                             f"{exc.strerror or type(exc).__name__}") from None
 
 
 def load_parameter_set(name_or_path: str | Path, _depth: int = 0) -> ParameterSet:
@@ -248,7 +257,9 @@ def load_parameter_set(name_or_path: str | Path, _depth: int = 0) -> ParameterSe
         [parameters]
         k_psi = 4.0e5
 
-    Values are SI numbers; a string or table where a number belongs is an error.
+    ``base`` is a built-in set name or a TOML file; a relative file path is resolved against
+    the folder of the file that names it (not the current folder). Values are SI numbers; a
+    string or table where a number belongs is an error.
     """
     if _depth > 8:
         raise ParameterError("parameter file 'base' chain is too deep (cycle?)")
@@ -272,6 +283,12 @@ def load_parameter_set(name_or_path: str | Path, _depth: int = 0) -> ParameterSe
             raise ParameterError(f"{path}: parameter {k!r} = {v!r} is not a number")
     base = data.get("base")
     if base is not None:
+        if not isinstance(base, str):
+            raise ParameterError(f"{path}: base = {base!r} must be a set name or a file path (a string)")
+        base_path = Path(base).expanduser()
+        beside = path.parent / base_path  # a relative file path: relative to this file's folder
+        if not base_path.is_absolute() and (base_path.suffix == ".toml" or beside.exists()):
+            base = str(beside)
         base_set = load_parameter_set(base, _depth + 1)
         family = data.get("family", base_set.family)
         if family != base_set.family:

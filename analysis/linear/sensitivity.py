@@ -98,21 +98,35 @@ class SensitivityResult:
     def ranking(self, at: float | None = None) -> list[tuple[str, float, float, float]]:
         """(name, signed score, min, max) sorted by |score| decreasing, design parameters only.
 
-        score: normalized sensitivity at the along value nearest ``at``, or (default) its
-        mean over all rows with a boundary point; min/max over those rows. The swept
-        parameter ``along`` is an operating condition: never ranked (see :meth:`table`).
+        score: normalized sensitivity at the swept value ``at`` (one of ``values``, else a
+        ValueError: a ranking is only given where it was computed; empty if that row has no
+        boundary point), or (default) its mean over all rows with a boundary point; min/max
+        over those rows. The swept parameter ``along`` is an operating condition: never
+        ranked (see :meth:`table`).
         """
         return [r for r in self._scores(at) if r[0] != self.along]
+
+    def row_of(self, at: float) -> int:
+        """Index of the row computed at ``along`` = ``at`` (ValueError if there is none)."""
+        hits = np.flatnonzero(np.isclose(self.values, at, rtol=1e-12, atol=0.0))
+        if not hits.size:
+            shown = ", ".join(f"{v:g}" for v in self.values[:12]) + (" ..." if self.values.size > 12 else "")
+            raise ValueError(f"at = {at:g} is not one of the swept values of {self.along} ({shown}): the "
+                             f"sensitivity was not computed there; include it in the values")
+        return int(hits[0])
 
     def _scores(self, at: float | None = None) -> list[tuple[str, float, float, float]]:
         ok = ~np.isnan(self.critical)
         norm = self.normalized[ok]
-        if not ok.any():
+        if at is not None:
+            i = self.row_of(at)
+            if not ok[i]:
+                return []
+            score = self.normalized[i]
+        elif not ok.any():
             return []
-        if at is None:
-            score = norm.mean(axis=0)
         else:
-            score = self.normalized[int(np.nanargmin(np.where(ok, np.abs(self.values - at), np.nan)))]
+            score = norm.mean(axis=0)
         rows = [(n, float(s), float(lo), float(hi))
                 for n, s, lo, hi in zip(self.names, score, norm.min(0), norm.max(0), strict=True)]
         return sorted(rows, key=lambda r: -abs(r[1]))
@@ -120,17 +134,20 @@ class SensitivityResult:
     def table(self, at: float | None = None) -> str:
         """The ranked (tornado) table as text."""
         where = f"at {self.along} = {at:g}" if at is not None else f"mean over {self.along}"
-        ranked = self.ranking(at)
-        if not ranked:
-            return self.no_crossing_text()
+        scores = self._scores(at)
+        if not scores:
+            return self._empty_text(at)
+        ranked = [r for r in scores if r[0] != self.along]
         lines = [f"normalized sensitivity (p/{self.locate}_crit) d{self.locate}_crit/dp, {where}",
                  f"{'rank':>4}  {'parameter':<12}{'score':>12}{'min':>12}{'max':>12}"]
         for i, (n, s, lo, hi) in enumerate(ranked, 1):
             lines.append(f"{i:>4}  {n:<12}{s:>12.4g}{lo:>12.4g}{hi:>12.4g}")
-        for n, s, lo, hi in self._scores(at):
+        for n, s, lo, hi in scores:
             if n == self.along:
                 lines.append(f"{'-':>4}  {n:<12}{s:>12.4g}{lo:>12.4g}{hi:>12.4g}  "
                              "(swept operating condition, not ranked)")
+        if not ranked:
+            lines.append(self._empty_text(at))
         if self.no_crossing():
             lines.append(self.no_crossing_text())
         return "\n".join(lines)
@@ -180,10 +197,18 @@ class SensitivityResult:
                    np.array([float(r[1]) for r in first]), np.array([float(r[2]) for r in first]),
                    [r[3] for r in first], names, col(5), col(6), col(8))
 
-    def _empty_text(self) -> str:
+    def _empty_text(self, at: float | None = None) -> str:
+        """Why there is nothing to rank (at ``at``, or anywhere)."""
+        if at is not None and np.isnan(self.critical[self.row_of(at)]):
+            rng = (f" [{self.locate_range[0]:g}, {self.locate_range[1]:g}]"
+                   if self.locate_range is not None else "")
+            status = dict(self.no_crossing()).get(float(self.values[self.row_of(at)]), "")
+            return (f"no crossing in range: no {self.locate}_crit in{rng} at {self.along} = {at:g}"
+                    f"{f' ({status})' if status else ''}: nothing to rank there")
         if np.isnan(self.critical).all():
             return self.no_crossing_text()
-        return f"no design parameter to rank ({self.along} is the swept operating condition)"
+        return (f"no design parameter to rank ({self.along} is the swept operating condition; name "
+                f"others in params_of_interest / --params-of-interest)")
 
     def plot_along(self, ax=None, top: int = 8):
         """Normalized sensitivity of the ``top`` ranked parameters versus ``along``."""
@@ -220,7 +245,7 @@ class SensitivityResult:
         ax = ax if ax is not None else new_axes()
         rows = self.ranking(at)[:top][::-1]
         if not rows:
-            ax.text(0.5, 0.5, self._empty_text(), ha="center", va="center", wrap=True,
+            ax.text(0.5, 0.5, self._empty_text(at), ha="center", va="center", wrap=True,
                     transform=ax.transAxes)
             ax.set_axis_off()
             return ax

@@ -15,6 +15,7 @@ the model's valid range stops early and ends with a status, never with NaN sampl
 from __future__ import annotations
 
 import math
+import sys
 import threading
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -25,6 +26,15 @@ import numpy as np
 from ..compiled import CompiledModel
 
 STATUSES = ("ok", "diverged", "failed", "state-limit")
+
+#: default bound on the memory of the samples one run keeps [bytes] (``simulate --max-memory``)
+DEFAULT_MAX_MEMORY = 2e9
+#: wall-clock seconds before a run's progress bar appears (short runs show none)
+PROGRESS_DELAY = 2.0
+
+
+class MemoryLimitError(ValueError):
+    """A run would keep more samples than the memory limit allows (refused before it starts)."""
 
 #: default bounds |state| <= value (rad, m); applied to the states a model has
 DEFAULT_STATE_ABS_MAX = {"psi": 1.0, "delta": 0.5, "beta": 0.5, "lambda": 1.0}
@@ -286,13 +296,40 @@ def equilibrium_state(model: CompiledModel, p: np.ndarray, tol: float = 1e-10) -
     return solve_equilibrium(model, p, tol=tol)
 
 
+def history_bytes(model: CompiledModel, opts: SimulationOptions) -> int:
+    """Memory [B] of the samples a run keeps: samples x (time + states + outputs) x 8 B, with
+    samples = (t_end - window) x pre-window rate + window x sample_rate + 1."""
+    pre_rate = opts.sample_rate if opts.record == "full" else opts.monitor_rate
+    samples = (opts.t_end - opts.window) * pre_rate + opts.window * opts.sample_rate + 1
+    return int(math.ceil(samples)) * (1 + model.n_states + len(model.output_names)) * 8
+
+
+def check_memory(model: CompiledModel, opts: SimulationOptions,
+                 max_memory: float = DEFAULT_MAX_MEMORY) -> None:
+    """MemoryLimitError (saying why) if the run's samples (:func:`history_bytes`) exceed
+    ``max_memory`` [B]."""
+    need = history_bytes(model, opts)
+    if need > max_memory:
+        per_s = history_bytes(model, opts) / opts.t_end
+        raise MemoryLimitError(
+            f"t_end = {opts.t_end:g} s would keep {need / 1e6:.4g} MB of samples ({opts.record} record: "
+            f"{1 + model.n_states + len(model.output_names)} values x 8 B per sample, about "
+            f"{per_s / 1e3:.3g} kB per simulated second), more than the limit max_memory = "
+            f"{max_memory / 1e6:g} MB; shorten t_end (at most ~{max_memory / per_s:.3g} s) or raise "
+            f"the limit")
+
+
 def simulate(model: CompiledModel, p, options: SimulationOptions | None = None,
-             x0=None) -> SimulationResult:
+             x0=None, max_memory: float = DEFAULT_MAX_MEMORY, progress: bool = False) -> SimulationResult:
     """Integrate ``model`` at parameters ``p`` [np] from ``x0`` (default: :func:`initial_state`).
 
     Returns a :class:`SimulationResult`; never raises on integration trouble (see status).
+    Refuses (:class:`MemoryLimitError`) a run whose samples would exceed ``max_memory`` [B]
+    (:func:`check_memory`). ``progress``: a tqdm bar of simulated time on stderr (shown only
+    for runs longer than PROGRESS_DELAY = 2 s of wall time).
     """
     opts = options or SimulationOptions()
+    check_memory(model, opts, max_memory)
     p = np.asarray(p, dtype=float)
     if p.shape != (model.n_params,):
         raise ValueError(f"parameter vector has shape {p.shape}, {model.name} needs ({model.n_params},)")
@@ -307,6 +344,7 @@ def simulate(model: CompiledModel, p, options: SimulationOptions | None = None,
         raise ValueError(f"x0 has shape {x.shape}, {model.name} needs ({model.n_states},)")
     ts, xs, ys_all = [np.zeros(1)], [x[:, None]], [outputs_along(model, x[:, None], p)]
     status, message, t_stop = "ok", "", 0.0
+    bar = _progress_bar(opts, progress)
     for start, dur, rate in _segments(opts):
         integ, grid = _integrator(model, dur, rate, opts)
         try:
@@ -321,10 +359,12 @@ def simulate(model: CompiledModel, p, options: SimulationOptions | None = None,
         xs.append(seg)
         ys_all.append(ys)
         t_stop = start + dur
+        bar.update(dur)
         if bad:
             status, message = bad
             break
         x = seg[:, -1].copy()
+    bar.close()
     t = np.concatenate(ts)
     xall = np.concatenate(xs, axis=1)
     keep = np.all(np.isfinite(xall), axis=0)
@@ -333,6 +373,13 @@ def simulate(model: CompiledModel, p, options: SimulationOptions | None = None,
                             yall, status, float(t_stop),
                             opts.t_end - opts.window, message, p.copy(), list(model.param_names), opts,
                             **_units_of(model))
+
+
+def _progress_bar(opts: SimulationOptions, show: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=opts.t_end, unit="s", desc="simulated", disable=not show, delay=PROGRESS_DELAY,
+                bar_format="{l_bar}{bar}| {n:.4g}/{total:.4g} s [{elapsed}<{remaining}]", file=sys.stderr)
 
 
 def _not_started(model: CompiledModel, p: np.ndarray, opts: SimulationOptions, why: str) -> SimulationResult:

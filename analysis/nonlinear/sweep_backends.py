@@ -132,8 +132,7 @@ class DaskBackend:
     name = "dask"
 
     def __init__(self, address: str | None = None, workers: int = 2, timeout: float = 10.0):
-        from dask.distributed import Client
-
+        Client = _quiet_client_class()
         self.address = address
         try:
             # not the process-wide default client: a failed or finished map must not leave one
@@ -151,6 +150,11 @@ class DaskBackend:
             raise SchedulerError(f"cannot reach the dask scheduler at {address!r} within {timeout:g} s "
                                  f"({type(exc).__name__}: {exc}); start one with `dask scheduler` "
                                  f"or omit --scheduler to run on local processes") from None
+        except Exception as exc:  # something answered that is not a dask scheduler
+            text = str(exc).strip().splitlines()
+            raise SchedulerError(f"--scheduler {address!r} did not answer as a dask scheduler "
+                                 f"({type(exc).__name__}: {text[-1] if text else ''}); expected e.g. "
+                                 f"tcp://host:8786 of a running `dask scheduler`") from None
 
     def run(self, task: Callable, manifest: str, chunks: Iterable[tuple]) -> Iterator[tuple]:
         from dask.distributed import as_completed
@@ -200,6 +204,23 @@ class DaskBackend:
 
     def close(self) -> None:
         self.client.close()
+
+
+def _quiet_client_class():
+    """dask's Client, except that a client whose connection failed in its constructor is
+    closed quietly when collected (dask's own __del__ prints "Exception ignored ...
+    TimeoutError" at exit after the error was already reported)."""
+    import contextlib
+
+    from dask.distributed import Client
+
+    class QuietClient(Client):
+        def __del__(self):
+            with contextlib.suppress(Exception):
+                if self.status not in ("closed", "newly-created"):
+                    self.close(timeout=1)
+
+    return QuietClient
 
 
 def make_backend(workers: int = 1, scheduler: str | None = None, dask_local: bool = False,
