@@ -86,7 +86,8 @@ def test_a_failed_point_is_retried_on_resume(tmp_path, plan, reference, monkeypa
     monkeypatch.setattr(maps, "compute_chunk", _failing_first(maps.compute_chunk, {5}, calls))
     first = run_map(plan, tmp_path, progress=False, chunk_size=2)
     assert first.n_failed == 2 and len(first.failures) == 1  # the chunk of points 4, 5
-    assert "RuntimeError: worker trouble" in first.failures[0]
+    assert first.failures[0] == ("2 points (V, Fz) = (36.6667, 110000), (36.6667, 200000): "
+                                 "RuntimeError: worker trouble")
     status = first.dataset["status"].values.ravel()
     assert list(np.flatnonzero(status == FAILED)) == [4, 5]
     n_first = len(calls)

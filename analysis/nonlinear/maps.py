@@ -297,7 +297,7 @@ def _compute(plan: MapPlan, store: PartialStore | None, workers: int, scheduler:
         try:
             for cid, outcome in backend.run(_task(), manifest_path(plan.model), tasks):
                 if isinstance(outcome, ChunkFailure):  # not saved: its points are retried on resume
-                    failures.append(f"points {_index_text(pieces[cid])}: {outcome.message}")
+                    failures.append(f"{_points_text(plan, pieces[cid])}: {outcome.message}")
                     outcome = _failed_records(len(pieces[cid]))
                 elif store:
                     store.save(pieces[cid], outcome)
@@ -319,8 +319,13 @@ def _failed_records(k: int) -> dict[str, np.ndarray]:
             "classification": np.full(k, CLASSES.index("failed"), np.int8), "t_stop": np.zeros(k)}
 
 
-def _index_text(index: np.ndarray) -> str:
-    return f"{index[0]}..{index[-1]}" if index.size > 1 else f"{index[0]}"
+def _points_text(plan: MapPlan, index: np.ndarray, show: int = 3) -> str:
+    """'2 points (V, Fz) = (10, 20000), (10, 110000)' [m/s, N] for flat point indices."""
+    iv, jf = np.unravel_index(index, (plan.velocities.size, plan.forces.size))
+    pairs = [f"({plan.velocities[i]:g}, {plan.forces[j]:g})"
+             for i, j in zip(iv[:show], jf[:show], strict=True)]
+    more = ", ..." if index.size > show else ""
+    return f"{index.size} point{'s' if index.size > 1 else ''} (V, Fz) = {', '.join(pairs)}{more}"
 
 
 def _task():
