@@ -122,7 +122,6 @@ def _cmd_design(args: argparse.Namespace) -> int:
     import nlgshimmy
 
     from ..analysis.design import DesignProblem, SolveOptions, parse_objective, solve_design
-    from ..analysis.design.margin import Counter
 
     model = nlgshimmy.load(args.model)
     _, base = params_from_args(args, model)
@@ -145,16 +144,14 @@ def _cmd_design(args: argparse.Namespace) -> int:
     opts = SolveOptions(n_v=args.n_v, n_fz=args.n_fz)
     if opts.n_v < 1 or opts.n_fz < 2:
         raise UsageError(f"--n-v must be >= 1 and --n-fz >= 2, got {opts.n_v}, {opts.n_fz}")
-    search = None
-    if uncertain and args.robust_design:
-        from ..analysis.design.robust import check_uncertain, robust_search
+    if uncertain:
+        from ..analysis.design.robust import check_uncertain
 
         check_uncertain(problem, uncertain)
-        search = robust_search(problem, uncertain, opts, Counter())
     print(f"{model.name}: design of {', '.join(problem.names)} for {problem.margin.text()} on "
           f"{problem.envelope.text()}" + (f" (modes left out: {', '.join(problem.exclude_modes)})"
                                           if problem.exclude_modes else ""))
-    res = solve_design(problem, opts, search=search)
+    res = solve_design(problem, opts, uncertain=uncertain if args.robust_design else None)
     print(res.summary())
     d = np.array([res.design[n] for n in problem.names])
     if uncertain:
@@ -180,8 +177,11 @@ def _cmd_design(args: argparse.Namespace) -> int:
     if args.check and res.feasible:
         from ..analysis.design.check import nonlinear_check
 
-        psi0 = [float(v) for v in args.check_psi0.split(",")]
-        chk = nonlinear_check(problem, d, nv, nf, psi0=psi0)
+        try:
+            psi0 = [float(v) for v in args.check_psi0.split(",")]
+        except ValueError:
+            raise UsageError(f"--check-psi0 expects numbers a,b [rad], got {args.check_psi0!r}") from None
+        chk = nonlinear_check(problem, d, nv, nf, psi0=psi0, model_name=args.check_model)
         res.extra["nonlinear_check"] = chk.as_dict()
         print(chk.text())
     out = Path(args.out)
@@ -226,6 +226,9 @@ def register(sub) -> None:
                    help="nonlinear check of the optimum: shimmy map on an NV x NFZ grid")
     p.add_argument("--check-psi0", default="0.02", metavar="A,B",
                    help="initial torsion(s) of the nonlinear check [rad] (default 0.02)")
+    p.add_argument("--check-model", default=None, metavar="NAME",
+                   help="model of the nonlinear check (default: nonlinear5 for linear5, else the "
+                        "design model; e.g. coulomb9 for a nonlinear9 design)")
     p.add_argument("--n-v", type=int, default=24, help="speeds of the envelope search (default 24)")
     p.add_argument("--n-fz", type=int, default=41, help="loads per speed of the search (default 41)")
     add_param_args(p)

@@ -233,12 +233,13 @@ class DesignProblem:
 
     def __post_init__(self) -> None:
         model = self.model
-        notes = getattr(getattr(model, "entry", None), "notes", "") or ""
+        notes = getattr(getattr(model, "entry", None), "notes", "") or ""  # says LINEAR ANALYSIS
         if "LINEAR ANALYSIS" in notes:
             raise ParameterError(
-                f"model {model.name}: its linearization is not a shimmy-stability statement, so a "
-                f"design from it would be meaningless ({notes[notes.index('LINEAR ANALYSIS'):]}); "
-                f"design with nonlinear9 (friction-free) and check with the map instead")
+                f"model {model.name}: its linearization is the stuck (pre-sliding) friction state, "
+                f"not a shimmy-stability statement, so a design from its eigenvalues would be "
+                f"meaningless; design with nonlinear9 (the friction-free linearization) and check "
+                f"the optimum with the {model.name} map (--check NVxNFZ --check-model {model.name})")
         self.base = np.asarray(self.base, dtype=float).copy()
         if not self.variables:
             raise ParameterError("no design variable given (e.g. --vary c_psi:0:5000)")

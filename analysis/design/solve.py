@@ -217,7 +217,7 @@ def exchange(problem, search, opts: SolveOptions, counter: Counter, feasibility:
     return u, worst, status, history, active
 
 
-def envelope_search(problem, opts: SolveOptions, counter: Counter, fixed_points: list[dict] | None = None):
+def envelope_search(problem, opts: SolveOptions, counter: Counter):
     """``search(d)`` for :func:`exchange`: the worst points of the envelope at design d."""
     es = EnvelopeSearch(problem, opts.n_v, opts.n_fz, counter=counter)
 
@@ -228,17 +228,25 @@ def envelope_search(problem, opts: SolveOptions, counter: Counter, fixed_points:
     return search
 
 
-def solve_design(problem, opts: SolveOptions | None = None, search=None, boundaries: bool = True):
+def solve_design(problem, opts: SolveOptions | None = None, uncertain=None, boundaries: bool = True):
     """Minimum-objective design meeting the margin on the envelope -> :class:`.result.DesignResult`.
 
-    ``search`` replaces the envelope search (robust design passes one over uncertain
-    parameters too); ``boundaries`` adds the stability boundaries before/after for the figure.
+    With ``uncertain`` (a list of :class:`.robust.Uncertain`) the margin must hold for the
+    worst case over their intervals too (robust design: the search returns worst
+    (V, Fz, theta) points). ``boundaries`` adds the stability boundaries before/after for the
+    figure.
     """
     from .result import DesignResult, describe_points
 
     opts = opts or SolveOptions()
     counter = Counter()
-    search = search or envelope_search(problem, opts, counter)
+    if uncertain:
+        from .robust import check_uncertain, robust_search
+
+        check_uncertain(problem, uncertain)
+        search = robust_search(problem, uncertain, opts, counter)
+    else:
+        search = envelope_search(problem, opts, counter)
     t0 = time.perf_counter()
     u, worst, status, history, active = exchange(problem, search, opts, counter)
     if status != "converged":
