@@ -268,3 +268,24 @@ def test_cli_design_load_curve_and_errors(tmp_path, capsys):
         argv = ["design", *[x for kv in args.items() for x in kv], "--out", str(tmp_path / "x")]
         assert main(argv) == 2
         assert msg in capsys.readouterr().err
+
+
+def test_nonlinear_check_sees_shimmy_the_linear5_design_leaves(compiled, linear5_optimum):
+    """linear5's optimum is not enough for nonlinear5 (its 15 Hz mode, docs/design.md): the map
+    shows shimmy at (36.7 m/s, 200 kN); nonlinear5's own two-variable optimum has none there."""
+    from nlgshimmy.analysis.design.check import nonlinear_check
+
+    prob, res = linear5_optimum
+    at = Envelope.box((36.67, 36.67), (2e5, 2e5))
+    one = DesignProblem(prob.model, prob.base, prob.variables, at, prob.margin, dict(prob.weights))
+    chk = nonlinear_check(one, np.array([res.design["c_psi"]]), 1, 1)
+    assert chk.model == "nonlinear5" and not chk.passed
+    assert chk.shimmy_points[0]["class"] in ("lateral-dominant", "rotational-dominant", "growing")
+    m = compiled("nonlinear5")
+    prob5 = DesignProblem(m, m.param_vector(), [DesignVariable("c_psi", 0.0, 2e4),
+                                                DesignVariable("c_delta", 0.0, 2e4)],
+                          TABLE1_BOX, Margin("abscissa", 0.1))
+    res5 = solve_design(prob5, SolveOptions(n_v=16), boundaries=False)
+    one5 = DesignProblem(m, m.param_vector(), prob5.variables, at, prob5.margin)
+    chk5 = nonlinear_check(one5, np.array(list(res5.design.values())), 1, 1, psi0=(0.02, 0.2))
+    assert chk5.passed, chk5.text()
