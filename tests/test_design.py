@@ -136,6 +136,20 @@ def test_damping_ratio_margin_gradient(compiled):
     qp = point_margins(m, margin, m.param_vector(V=20.0, Fz=8e4, c_psi=300 + h)).q[0]
     qm = point_margins(m, margin, m.param_vector(V=20.0, Fz=8e4, c_psi=300 - h)).q[0]
     assert pm.dq[0, 0] == pytest.approx((qp - qm) / (2 * h), rel=1e-5)
+    # a damping-ratio design: met on a dense grid and active at the worst point
+    prob = DesignProblem(m, m.param_vector(), [DesignVariable("c_psi", 0.0, 2e4)], TABLE1_BOX,
+                         Margin("damping", 0.002))
+    res = solve_design(prob, SolveOptions(n_v=16), boundaries=False)
+    assert res.status == "optimal" and abs(res.worst_points[0]["q"]) < 1e-6
+    q_dense, _ = dense_check(prob, prob.params(np.array([res.design["c_psi"]])), 100, 40)
+    assert -1e-4 < q_dense <= 1e-6
+    # 0.01 is out of reach: the lateral mode at Fz = 0 has zeta = c_delta / (2 sqrt(k_delta Ix))
+    zeta_lat = 300.0 / (2 * math.sqrt(6.1e6 * 600.0))
+    res = solve_design(DesignProblem(m, m.param_vector(), [DesignVariable("c_psi", 0.0, 2e4)],
+                                     TABLE1_BOX, Margin("damping", 0.01)), SolveOptions(n_v=8),
+                       boundaries=False)
+    assert res.status == "infeasible"
+    assert res.max_margin == pytest.approx(0.01 - zeta_lat, rel=1e-3)
 
 
 def test_infeasible_bounds_report_best_margin(compiled):

@@ -53,10 +53,10 @@ class SolveOptions:
 class _MarginConstraints:
     """q at the active points, slots fixed per solve; values and Jacobian cached per design."""
 
-    def __init__(self, problem, points: list[dict], counter: Counter):
+    def __init__(self, problem, points: list[dict], counter: Counter, u0: np.ndarray | None = None):
         self.problem, self.points, self.counter = problem, points, counter
         self.span = problem.upper - problem.lower
-        d0 = problem.initial()
+        d0 = problem.initial() if u0 is None else self.design(u0)
         self.slots = [point_margins(problem.model, problem.margin, problem.params(d0, pt),
                                     None, problem.exclude_modes, counter).q.size
                       for pt in points]
@@ -143,7 +143,7 @@ class _Margins(ca.Callback):
 def _nlp_solve(problem, points, u0, opts: SolveOptions, counter: Counter, feasibility: bool):
     """One IPOPT solve on fixed active points. Returns (u, t, status, iterations)."""
     n = len(problem.variables)
-    cons = _MarginConstraints(problem, points, counter)
+    cons = _MarginConstraints(problem, points, counter, u0)
     g_fun = _Margins(cons, n)
     u = ca.MX.sym("u", n)
     t = ca.MX.sym("t")
