@@ -46,7 +46,7 @@ def parse_vary(text: str, model, base) -> list:
             if lo is None or value <= 0:
                 raise UsageError(f"--vary {name}: give bounds as {name}:lo:hi (no default for a "
                                  f"parameter without a lower limit or with value {value:g} <= 0)")
-            lo, hi = lo, 10.0 * value
+            lo, hi = (value / 10.0 if specs[name].lo_open else lo), 10.0 * value
         else:
             raise UsageError(f"--vary {item!r}: expected name or name:lo:hi")
         out.append(DesignVariable(name, lo, hi))
@@ -80,6 +80,7 @@ def parse_envelope(text: str):
 
 
 def parse_margin(text: str):
+    """``sigma=0.1`` (1/s), ``zeta=0.05`` (-), or a bare number (sigma)."""
     from ..analysis.design import Margin
 
     key, _, value = text.partition("=")
@@ -89,30 +90,30 @@ def parse_margin(text: str):
     if kind is None:
         raise UsageError(f"--margin expects sigma=VALUE (1/s) or zeta=VALUE (-), got {text!r}")
     try:
-        return Margin(kind, float(value))
-    except ValueError as exc:
-        if "could not convert" in str(exc):
-            raise UsageError(f"--margin {text!r}: the value must be a number") from None
-        raise
+        number = float(value)
+    except ValueError:
+        raise UsageError(f"--margin {text!r}: the value must be a number") from None
+    return Margin(kind, number)
 
 
 def parse_uncertain(text: str) -> list:
+    """``k_lambda:0.0015:0.0025,m_u:normal:50:5`` -> Uncertain parameters."""
     from ..analysis.design.robust import Uncertain
 
     out = []
     for item in [t.strip() for t in text.split(",") if t.strip()]:
         parts = item.split(":")
+        dist = parts[1] if len(parts) == 4 else "uniform"
+        numbers = parts[2:] if len(parts) == 4 else parts[1:]
+        if len(parts) not in (3, 4) or dist not in ("uniform", "normal"):
+            raise UsageError(f"--robust {item!r}: expected name:lo:hi or name:normal:mean:sd")
         try:
-            if len(parts) == 3:
-                out.append(Uncertain(parts[0], float(parts[1]), float(parts[2])))
-            elif len(parts) == 4 and parts[1] in ("normal", "uniform"):
-                out.append(Uncertain(parts[0], float(parts[2]), float(parts[3]), parts[1]))
-            else:
-                raise ValueError
-        except ValueError as exc:
-            if str(exc):
-                raise
-            raise UsageError(f"--robust {item!r}: expected name:lo:hi or name:normal:mean:sd") from None
+            a, b = (float(v) for v in numbers)
+        except ValueError:
+            raise UsageError(f"--robust {item!r}: the bounds / mean and sd must be numbers") from None
+        out.append(Uncertain(parts[0], a, b, dist))
+    if not out:
+        raise UsageError("--robust is empty")
     return out
 
 

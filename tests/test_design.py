@@ -275,7 +275,10 @@ def test_cli_design_load_curve_and_errors(tmp_path, capsys):
                  "--margin", "sigma=0.1", "--n-v", "8", "--out", str(tmp_path / "inf")]) == 1
     assert "infeasible" in capsys.readouterr().err
     for bad, msg in ((["--envelope", "5:100"], "--envelope"), (["--margin", "tau=1"], "--margin"),
-                     (["--vary", "c_psi:a:b"], "--vary"), (["--model", "coulomb9"], "stuck")):
+                     (["--vary", "c_psi:a:b"], "--vary"), (["--model", "coulomb9"], "stuck"),
+                     (["--robust", "k_lambda:x:1"], "--robust"), (["--robust", "zz:1:2"], "zz"),
+                     (["--robust", "k_lambda:normal:0.002:-1"], "standard deviation"),
+                     (["--margin", "zeta=1.5"], "[0, 1)"), (["--objective", "k_psi"], "not design")):
         args = {"--model": "linear5", "--vary": "c_psi:0:2000", "--envelope": "5:100,0:2e5",
                 "--margin": "sigma=0.1"}
         args.update(dict(zip(bad[::2], bad[1::2], strict=True)))

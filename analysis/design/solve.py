@@ -180,7 +180,7 @@ def exchange(problem, search, opts: SolveOptions, counter: Counter, feasibility:
              u0: np.ndarray | None = None, history: list | None = None):
     """The exchange loop (module doc). ``search(d) -> [(overrides, q), ...]`` worst first.
 
-    Returns (u, worst list at u, status, history)."""
+    Returns (u scaled to [0, 1], worst [(overrides, q)] at u, status, history, active points)."""
     span = problem.upper - problem.lower
     u = (problem.initial() - problem.lower) / span if u0 is None else np.asarray(u0, float)
     history = [] if history is None else history
