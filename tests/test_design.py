@@ -306,3 +306,21 @@ def test_nonlinear_check_sees_shimmy_the_linear5_design_leaves(compiled, linear5
     one5 = DesignProblem(m, m.param_vector(), prob5.variables, at, prob5.margin)
     chk5 = nonlinear_check(one5, np.array(list(res5.design.values())), 1, 1, psi0=(0.02, 0.2))
     assert chk5.passed, chk5.text()
+
+
+def test_nonlinear9_design_excludes_the_undamped_axial_mode(compiled):
+    """The 9th-order linearization (static stroke moves with the parameters): two modes active,
+    the axial mode (Re ~ -1e-7 1/s, undamped orifice) left out by default."""
+    m = compiled("nonlinear9")
+    prob = DesignProblem(m, m.param_vector(), [DesignVariable("c_psi", 0.0, 2e4),
+                                               DesignVariable("c_delta", 0.0, 2e4)],
+                         Envelope.box((15.0, 30.0), (5e4, 1e5)), Margin("abscissa", 0.05))
+    assert prob.exclude_modes == ("axial",)
+    res = solve_design(prob, SolveOptions(n_v=8, n_fz=11), boundaries=False)
+    assert res.status == "optimal"
+    assert {w["mode"] for w in res.worst_points if abs(w["q"]) < 1e-6} == {"torsional", "lateral"}
+    q_dense, _ = dense_check(prob, prob.params(np.array(list(res.design.values()))), 30, 12)
+    assert q_dense <= 1e-6
+    with_axial = DesignProblem(m, m.param_vector(), prob.variables, prob.envelope, prob.margin,
+                               exclude_modes=())
+    assert dense_check(with_axial, with_axial.params(np.array(list(res.design.values()))), 4, 3)[0] > 0.04
