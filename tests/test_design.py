@@ -127,6 +127,23 @@ def test_optimum_gradient_matches_finite_differences(compiled, linear5_optimum):
     assert J[0, 0] == pytest.approx((g2[0] - g[0]) / 1e-7, rel=1e-4)
 
 
+def test_optimum_sensitivity_matches_resolved_optima(compiled, linear5_optimum):
+    """d c_psi*/dp from the KKT multipliers (envelope theorem) vs re-solved designs."""
+    prob, res = linear5_optimum
+    sens = res.extra["optimum_sensitivity"]
+    assert len(sens["multipliers"]) == 1 and sens["residual"] < 1e-10
+    m = prob.model
+    for name, h in (("k_lambda", 1e-6), ("Iz", 1e-2)):
+        objs = []
+        for sgn in (1, -1):
+            p = prob.base.copy()
+            p[m.param_names.index(name)] += sgn * h
+            moved = DesignProblem(m, p, prob.variables, prob.envelope, prob.margin, dict(prob.weights))
+            objs.append(solve_design(moved, boundaries=False).objective)
+        fd = (objs[0] - objs[1]) / (2 * h)
+        assert sens["d_objective"][name] == pytest.approx(fd, rel=1e-5), name
+
+
 def test_damping_ratio_margin_gradient(compiled):
     m = compiled("linear5")
     p = m.param_vector(V=20.0, Fz=8e4)

@@ -81,6 +81,13 @@ class DesignResult:
         for w in self.worst_points[:5]:
             lines.append(f"  worst point V = {w['V']:.6g} m/s, Fz = {w['Fz']:.6g} N: q = {w['q']:.3g}, "
                          f"{w['mode']} mode, {w.get('frequency_Hz', float('nan')):.3g} Hz")
+        sens = self.extra.get("optimum_sensitivity")
+        if sens and self.objective:
+            base = self.problem["base"]
+            elast = {k: base[k] * v / self.objective for k, v in sens["d_objective"].items() if base.get(k)}
+            top = sorted(elast.items(), key=lambda kv: -abs(kv[1]))[:5]
+            lines.append("  optimum's elasticity (p / f*) d f*/dp: "
+                         + ", ".join(f"{k} {v:+.3g}" for k, v in top))
         c = self.counts
         lines.append(f"  {len(self.history)} exchange iteration(s), {c['fz_line_searches']} Fz line "
                      f"searches, {c['eigen_decompositions']} eigen-decompositions, "

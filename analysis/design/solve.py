@@ -274,6 +274,12 @@ def solve_design(problem, opts: SolveOptions | None = None, uncertain=None, boun
                        worst_points=describe_points(problem, d, [pt for pt, _ in worst]),
                        active_points=describe_points(problem, d, active),
                        history=history, counts=counter.as_dict(), time_s=elapsed)
+    if res.feasible:
+        from .postopt import optimum_sensitivity
+
+        fixed = [n for n in problem.model.param_names if n not in (*problem.names, "V", "Fz")]
+        res.extra["optimum_sensitivity"] = optimum_sensitivity(problem, res.design, res.worst_points,
+                                                               fixed, tol=max(10 * opts.feas_tol, 1e-6))
     if boundaries:
         res.add_boundaries(problem, problem.initial(), d)
     return res
