@@ -157,6 +157,12 @@ class DesignResult:
             else:
                 ax.plot([], [], color=color, ls=ls, label=f"{label}: none below "
                         f"{b.locate_range[1] / 1e3:g} kN")
+        m = self.problem["margin"]
+        if m["kind"] == "abscissa" and m["value"] > 0 and "boundary_after_margin" not in self.boundaries \
+                and self.problem.get("exclude_modes"):
+            # the boundary root finder counts every mode, the margin here does not
+            ax.plot([], [], color="tab:blue", ls=":", label="margin boundary: not drawn ("
+                    f"{', '.join(self.problem['exclude_modes'])} mode excluded)")
         if self.worst_points:
             ax.plot([w["V"] for w in self.worst_points], [w["Fz"] for w in self.worst_points], "k*",
                     ms=9, label="worst point(s) at the optimum")

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from ..linear.equilibrium import EquilibriumError
 from .margin import Counter, point_margins
 from .search import EnvelopeSearch
 
@@ -76,8 +77,13 @@ class _MarginConstraints:
             d = self.design(u)
             qs, jac = [], []
             for pt, k in zip(self.points, self.slots, strict=True):
-                pm = point_margins(pr.model, pr.margin, pr.params(d, pt), pr.names,
-                                   pr.exclude_modes, self.counter)
+                try:
+                    pm = point_margins(pr.model, pr.margin, pr.params(d, pt), pr.names,
+                                       pr.exclude_modes, self.counter)
+                except EquilibriumError:  # IPOPT's trial step left the model's domain: NaN
+                    qs.append(np.full(k, np.nan))  # makes IPOPT shorten the step
+                    jac.append(np.zeros((k, d.size)))
+                    continue
                 q, dq = pm.q[:k], pm.dq[:k]
                 if q.size < k:  # a mode left the kept set: repeat the last slot
                     q = np.r_[q, np.repeat(q[-1:], k - q.size)]
