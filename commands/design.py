@@ -19,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..cli import UsageError, add_param_args, params_from_args
+from ..cli import UsageError, add_param_args, output_folder, params_from_args
 
 
 def parse_vary(text: str, model, base) -> list:
@@ -142,6 +142,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
             raise UsageError(f"--check expects NVxNFZ, e.g. 4x4, got {args.check!r}") from None
         if nv < 1 or nf < 1:
             raise UsageError(f"--check {args.check}: both counts must be >= 1")
+    out = output_folder(args.out)  # checked before any computing
     opts = SolveOptions(n_v=args.n_v, n_fz=args.n_fz)
     if opts.n_v < 1 or opts.n_fz < 2:
         raise UsageError(f"--n-v must be >= 1 and --n-fz >= 2, got {opts.n_v}, {opts.n_fz}")
@@ -185,7 +186,6 @@ def _cmd_design(args: argparse.Namespace) -> int:
         chk = nonlinear_check(problem, d, nv, nf, psi0=psi0, model_name=args.check_model)
         res.extra["nonlinear_check"] = chk.as_dict()
         print(chk.text())
-    out = Path(args.out)
     res.save(out)
     ax = res.plot()
     ax.figure.savefig(out / "design.png", dpi=150)
@@ -212,7 +212,8 @@ def register(sub) -> None:
     p.add_argument("--margin", default="sigma=0", metavar="sigma=S|zeta=Z",
                    help="max Re(lambda) <= -S [1/s] or min damping ratio >= Z (default sigma=0)")
     p.add_argument("--objective", default=None, metavar="EXPR",
-                   help="linear objective to minimize, e.g. 'c_psi' or 'c_psi + 1e-3*k_psi' "
+                   help="linear objective to minimize, e.g. 'c_psi', 'c_psi + 1e-3*k_psi' or "
+                        "(leading minus: --objective=-k) "
                         "(default: sum of the varied parameters relative to their start values)")
     p.add_argument("--exclude-modes", default=None, metavar="MODE,...",
                    help="modes left out of the margin (default: axial if the model has a stroke; "
