@@ -49,7 +49,9 @@ class CompiledModel:
     Shapes: x [n] (``state_names``), p [np] (``param_names``), SI units throughout.
     ``rhs`` -> [n]; ``jac_x`` -> [n, n]; ``jac_p`` -> [n, np];
     ``jac_xp`` -> [n, n, np] with ``[i, j, k] = d^2 f_i / dx_j dp_k``; ``jac_x_dir(x, p, d)``
-    -> [n, n], the derivative of f_x along d; ``outputs`` -> [ny].
+    -> [n, n], the derivative of f_x along d; ``bilinear(x, p, u, v)`` and
+    ``trilinear(x, p, u, v, w)`` -> [n], the multilinear derivatives B(u, v) and C(u, v, w)
+    of f (complex arguments allowed); ``outputs`` -> [ny].
     """
 
     def __init__(self, entry):
@@ -70,8 +72,7 @@ class CompiledModel:
             raise LibraryError(f"{self.name}: library {self.library_path} does not match its "
                                f"manifest (corrupted?); run `nlgshimmy regenerate --force`")
         self._funs = {name: ca.external(name, str(self.library_path)) for name in entry.functions}
-        self._calls = {name: _Call(self._funs[name])
-                       for name in ("f", "f_x", "f_p", "f_xp", "f_xx_dir", "out", "xeq")}
+        self._calls = {name: _Call(self._funs[name]) for name in entry.functions if name != "dae"}
         self.n_states = len(self.state_names)
         self.n_params = len(self.param_names)
 
@@ -114,6 +115,49 @@ class CompiledModel:
         """Directional derivative of f_x along d: sum_k d^2 f / dx dx_k d_k -> [n, n]."""
         c = self._calls["f_xx_dir"]
         return c(x, p, d).reshape(self.n_states, self.n_states, order="F").copy()
+
+    def _call(self, name: str):
+        try:
+            return self._calls[name]
+        except KeyError:
+            raise LibraryError(f"{self.name}: the library has no function {name!r} (built by an "
+                               f"older nlgshimmy?); run `nlgshimmy regenerate --force`") from None
+
+    def bilinear(self, x: Sequence[float], p: Sequence[float], u: Sequence[complex],
+                 v: Sequence[complex]) -> np.ndarray:
+        """B(u, v) = sum_jk d^2 f / dx_j dx_k u_j v_k [state units / s per unit of u, v].
+
+        Exact (generated ``f_b``, forward AD twice). Complex u, v are expanded into real
+        calls by bilinearity; the result is complex then.
+        """
+        c = self._call("f_b")
+        u, v = np.asarray(u), np.asarray(v)
+        if not (np.iscomplexobj(u) or np.iscomplexobj(v)):
+            return c(x, p, u, v).copy()
+        ur, ui, vr, vi = u.real, u.imag, v.real, v.imag
+        re = c(x, p, ur, vr).copy() - c(x, p, ui, vi)
+        im = c(x, p, ur, vi).copy() + c(x, p, ui, vr)
+        return re + 1j * im
+
+    def trilinear(self, x: Sequence[float], p: Sequence[float], u: Sequence[complex],
+                  v: Sequence[complex], w: Sequence[complex]) -> np.ndarray:
+        """C(u, v, w), the third multilinear derivative of f (generated ``f_c``).
+
+        Complex arguments are expanded into (up to 8) real calls by trilinearity.
+        """
+        c = self._call("f_c")
+        args = [np.asarray(a) for a in (u, v, w)]
+        if not any(np.iscomplexobj(a) for a in args):
+            return c(x, p, *args).copy()
+        parts = [(a.real, a.imag) for a in args]
+        out = np.zeros(self.n_states, dtype=complex)
+        for iu, fu in ((0, 1), (1, 1j)):
+            for iv, fv in ((0, 1), (1, 1j)):
+                for iw, fw in ((0, 1), (1, 1j)):
+                    a, b, cc = parts[0][iu], parts[1][iv], parts[2][iw]
+                    if a.any() and b.any() and cc.any():
+                        out += (fu * fv * fw) * c(x, p, a, b, cc)
+        return out
 
     def outputs(self, x: Sequence[float], p: Sequence[float]) -> np.ndarray:
         return self._calls["out"](x, p).copy()

@@ -11,6 +11,9 @@ f_p        (x, p) -> [n x np]          df/dp
 f_xp       (x, p) -> [n*n x np]        d vec(f_x) / dp (column-major vec)
 f_xx_dir   (x, p, d[n]) -> [n*n]       d vec(f_x) / dx . d (directional; for the
                                        equilibrium-shift term of sensitivities)
+f_b        (x, p, u[n], v[n]) -> [n]   B(u, v) = sum_jk d2f/dx_j dx_k u_j v_k, the
+                                       second multilinear derivative (Hopf l1)
+f_c        (x, p, u, v, w[n]) -> [n]   C(u, v, w), the third multilinear derivative
 out        (x, p) -> [ny]              named algebraic outputs
 xeq        (p) -> [n]                  start point of the equilibrium solve
 dae        (t, x, z, p, u) -> (ode,    the CasADi integrator signature (CVODES);
@@ -28,7 +31,7 @@ import sympy as sp
 from ..model.symbolic import SymbolicModel
 from .translate import Translator
 
-FUNCTION_NAMES = ("f", "f_x", "f_p", "f_xp", "f_xx_dir", "out", "xeq", "dae")
+FUNCTION_NAMES = ("f", "f_x", "f_p", "f_xp", "f_xx_dir", "f_b", "f_c", "out", "xeq", "dae")
 
 #: Functions whose CasADi Jacobian is also generated (needed when CasADi itself
 #: differentiates them, e.g. CVODES' Newton iteration). Kept minimal: a generated
@@ -65,6 +68,11 @@ def casadi_functions(model: SymbolicModel) -> dict[str, ca.Function]:
     jxp = ca.jacobian(ca.vec(jx), p)
     d = ca.SX.sym("d", n)
     jxx_d = ca.jtimes(ca.vec(jx), x, d)
+    # B and C as directional derivatives (forward AD of forward AD): O(size of f) each,
+    # never the n^2 / n^3 tensors
+    u, v, w = (ca.SX.sym(name, n) for name in "uvw")
+    b_uv = ca.jtimes(ca.jtimes(rhs, x, u), x, v)
+    c_uvw = ca.jtimes(b_uv, x, w)
     p_only = Translator({s: p[i] for i, s in enumerate(model.params)})
     xeq = p_only.matrix(sp.Matrix(model.equilibrium_guess))
     opts = {"cse": True}
@@ -78,6 +86,9 @@ def casadi_functions(model: SymbolicModel) -> dict[str, ca.Function]:
         "f_xp": ca.Function("f_xp", [x, p], [dense(jxp)], ["x", "p"], ["f_xp"], opts),
         "f_xx_dir": ca.Function("f_xx_dir", [x, p, d], [dense(jxx_d)], ["x", "p", "d"],
                                 ["f_xx_dir"], opts),
+        "f_b": ca.Function("f_b", [x, p, u, v], [dense(b_uv)], ["x", "p", "u", "v"], ["B"], opts),
+        "f_c": ca.Function("f_c", [x, p, u, v, w], [dense(c_uvw)], ["x", "p", "u", "v", "w"],
+                           ["C"], opts),
         "out": ca.Function("out", [x, p], [dense(y)], ["x", "p"], ["y"], opts),
         "xeq": ca.Function("xeq", [p], [dense(xeq)], ["p"], ["x"], opts),
         "dae": ca.Function(

@@ -113,3 +113,28 @@ def test_directional_second_derivative(name, compiled, rng):
     fd = (model.jac_x(x + h * d, p) - model.jac_x(x - h * d, p)) / (2 * h)
     got = model.jac_x_dir(x, p, d)
     assert np.max(np.abs(got - fd)) <= 1e-5 * np.max(np.abs(fd)) + 1e-9
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_multilinear_derivatives(name, compiled, rng):
+    """B(u, v) equals (f_xx_dir along v) u (another generated path), C equals FD of B."""
+    model = compiled(name)
+    x, p = random_point(model, rng)
+    u, v, w = (rng.standard_normal(model.n_states) for _ in range(3))
+    B = model.bilinear(x, p, u, v)
+    ref = model.jac_x_dir(x, p, v) @ u
+    assert np.max(np.abs(B - ref)) <= 1e-10 * np.max(np.abs(ref)) + 1e-12
+    np.testing.assert_allclose(model.bilinear(x, p, v, u), B, rtol=1e-9, atol=1e-12 * np.max(np.abs(B)))
+    h = 1e-5 * (1.0 + np.linalg.norm(x)) / np.linalg.norm(w)
+    fd = (model.bilinear(x + h * w, p, u, v) - model.bilinear(x - h * w, p, u, v)) / (2 * h)
+    C = model.trilinear(x, p, u, v, w)
+    assert np.max(np.abs(C - fd)) <= 1e-5 * np.max(np.abs(fd)) + 1e-9
+    # complex arguments by multilinearity
+    q = u + 1j * w
+    Bc = model.bilinear(x, p, q, np.conj(q))
+    np.testing.assert_allclose(Bc, model.bilinear(x, p, u, u) + model.bilinear(x, p, w, w),
+                               rtol=1e-9, atol=1e-12 * np.max(np.abs(Bc)))
+    Cc = model.trilinear(x, p, q, q, v)
+    ref_c = (model.trilinear(x, p, u, u, v) - model.trilinear(x, p, w, w, v)
+             + 2j * model.trilinear(x, p, u, w, v))
+    np.testing.assert_allclose(Cc, ref_c, rtol=1e-9, atol=1e-12 * np.max(np.abs(ref_c)))
