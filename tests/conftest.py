@@ -21,6 +21,24 @@ def compiled():
     return get
 
 
+@pytest.fixture(scope="session")
+def normal_forms(tmp_path_factory):
+    """name -> CompiledModel of a normal form in ``normal_forms.BUILDERS``, built once."""
+    cache: dict = {}
+
+    def get(name: str):
+        if name not in cache:
+            from nlgshimmy.analysis.compiled import CompiledModel
+            from nlgshimmy.codegen.build import ensure_built
+            from normal_forms import BUILDERS
+
+            root = tmp_path_factory.mktemp(f"nf_{name}")
+            cache[name] = CompiledModel(ensure_built(BUILDERS[name](), root=root))
+        return cache[name]
+
+    return get
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261213)
