@@ -184,7 +184,8 @@ def continue_branch(residual: Residual, jacobian: Jacobian, u0: Sequence[float],
 
     ``direction`` [units of u] picks the way along the curve (default: the sign that makes
     the last component, usually the parameter, grow). ``lower``/``upper`` bound the box
-    (NaN or +-inf: unbounded); ``stop(u)`` returns a reason to end, or None. ``progress``
+    (NaN or +-inf: unbounded; a branch leaving it ends with a point on the bound);
+    ``stop(u)`` returns a reason to end, or None. ``progress``
     shows a tqdm bar (a string is its description).
     """
     settings = settings or ContinuationSettings()
@@ -257,6 +258,16 @@ def continue_branch(residual: Residual, jacobian: Jacobian, u0: Sequence[float],
             u_new = w_new * s
             if np.any(u_new < lo) or np.any(u_new > hi):
                 status, message = "bounds", "left the box " + _which_bound(u_new, lo, hi)
+                edge = _land_on_bound(rw, jw, w, w_new, lo / s, hi / s, settings)
+                if edge is not None:
+                    W.append(edge.u)
+                    J = jw(edge.u)
+                    T.append(null_tangent(J, t) if np.all(np.isfinite(J)) else t)
+                    arc.append(arc[-1] + float(np.linalg.norm(edge.u - w)))
+                    iters.append(edge.iterations)
+                    for k in monitors:
+                        mon_values[k].append(float(monitors[k](edge.u * s)))
+                    message += "; the last point lies on the bound"
                 break
             reason = stop(u_new) if stop is not None else None
             J = jw(w_new)
@@ -287,6 +298,24 @@ def continue_branch(residual: Residual, jacobian: Jacobian, u0: Sequence[float],
               for i in np.flatnonzero(np.sign(v[:-1]) * np.sign(v[1:]) < 0)]
     events.sort(key=lambda e: e.index)
     return Branch(points, np.array(T), np.array(arc), status, message, iters, mons, events, s)
+
+
+def _land_on_bound(rw, jw, w, w_new, lo, hi, settings) -> NewtonResult | None:
+    """The curve's point on the first bound crossed between w and w_new (scaled), or None."""
+    out = np.flatnonzero((w_new < lo) | (w_new > hi))
+    i = int(out[0])
+    bound = lo[i] if w_new[i] < lo[i] else hi[i]
+    if w_new[i] == w[i]:
+        return None
+    frac = (bound - w[i]) / (w_new[i] - w[i])
+    e = np.zeros(w.size)
+    e[i] = 1.0
+    res = newton(rw, jw, w + frac * (w_new - w), settings.tol, settings.max_iter,
+                 border=(e, float(bound)), scale=np.ones(w.size))
+    with np.errstate(over="ignore", invalid="ignore"):
+        slack_lo, slack_hi = lo - 1e-12 * np.abs(lo), hi + 1e-12 * np.abs(hi)
+    ok = res.converged and np.all(res.u >= slack_lo) and np.all(res.u <= slack_hi)
+    return res if ok else None
 
 
 def _which_bound(u: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> str:

@@ -1,0 +1,271 @@
+"""Two-parameter Hopf curves by pseudo-arclength continuation of the extended Hopf system.
+
+The unknowns are u = (x, q_r, q_i, omega, locate, along) (:class:`~.hopf.HopfSystem` with
+two free parameters), continued by :func:`~.continuation.continue_branch` inside the box
+``along_range`` x ``locate_range``. Along the curve three test functions are monitored and
+their zeros located (secant on the arclength, every trial corrected onto the curve):
+
+* ``l1``: the first Lyapunov coefficient; a zero is a **generalized Hopf** (Bautin, GH)
+  point, where the onset turns from soft to hard and a fold of cycles is born;
+* ``double_hopf``: the product of Re(lambda) over the *other* complex pairs (one per pair);
+  a zero is a **double-Hopf** point, where a second pair is on the imaginary axis (the
+  torsion/lateral interaction);
+* ``zero_hopf``: det(J) / omega^2, the product of the other eigenvalues; a zero is a
+  zero-Hopf (fold-Hopf) point.
+
+The normalization vector c of the eigenvector is the start eigenvector; when the
+eigenvector has turned so far that |q| > ``RENORMALIZE`` (c^H q = 1 keeps it finite only
+while q has a component along c), the branch is restarted from its last point with a new
+c, so a curve is a chain of segments, reported as one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .continuation import Branch, ContinuationSettings, Event, continue_branch, locate_event
+from .hopf import (
+    DEGENERATE,
+    HopfError,
+    HopfPoint,
+    HopfSystem,
+    classify,
+    lyapunov_coefficient,
+    make_hopf_point,
+    param_index,
+)
+
+#: restart a segment when |q| exceeds this (normalization c^H q = 1 degrading)
+RENORMALIZE = 4.0
+#: names of the special points by monitor
+SPECIAL = {"l1": "generalized Hopf", "double_hopf": "double Hopf", "zero_hopf": "zero-Hopf"}
+
+
+@dataclass
+class SpecialPoint:
+    """A codimension-2 point on a Hopf curve (SI)."""
+
+    kind: str  # "generalized Hopf", "double Hopf" or "zero-Hopf"
+    along: float
+    locate: float
+    omega: float
+    converged: bool
+    note: str = ""
+    other_omega: float = float("nan")  # double Hopf: the second pair's frequency [rad/s]
+
+    def row(self, along: str, locate: str) -> dict:
+        return {"kind": self.kind, along: self.along, locate: self.locate,
+                "frequency_Hz": self.omega / (2 * np.pi),
+                "other_frequency_Hz": self.other_omega / (2 * np.pi), "converged": self.converged,
+                "note": self.note}
+
+
+@dataclass
+class HopfCurve:
+    """One continued Hopf curve: arrays per point, the end statuses and its special points."""
+
+    along: str
+    locate: str
+    along_values: np.ndarray
+    locate_values: np.ndarray
+    omega: np.ndarray  # rad/s
+    l1: np.ndarray
+    criticality: list[str]
+    mode: list[str]
+    x: np.ndarray  # [m, n] equilibria
+    status: tuple[str, str]  # end statuses (backward, forward)
+    messages: tuple[str, str] = ("", "")
+    special: list[SpecialPoint] = field(default_factory=list)
+    steps: int = 0
+
+    def __len__(self) -> int:
+        return len(self.along_values)
+
+    @property
+    def failed(self) -> bool:
+        return any(s in ("step_too_small", "singular", "start_failed") for s in self.status)
+
+    def rows(self) -> list[dict]:
+        return [{self.along: a, self.locate: b, "frequency_Hz": w / (2 * np.pi), "l1": l1,
+                 "criticality": c, "mode": m}
+                for a, b, w, l1, c, m in zip(self.along_values, self.locate_values, self.omega,
+                                            self.l1, self.criticality, self.mode, strict=True)]
+
+
+def _monitors(model, system: HopfSystem):
+    n = system.n
+
+    def l1(u):
+        x, qr, qi, om, p = system.split(u)
+        return lyapunov_coefficient(model, x, p, abs(float(om)), qr + 1j * qi).l1
+
+    def others(u):
+        x, qr, qi, om, p = system.split(u)
+        lam = np.linalg.eigvals(model.jac_x(x, p))
+        k = np.argmin(np.abs(lam - 1j * abs(om)))
+        kc = np.argmin(np.abs(lam + 1j * abs(om)))
+        keep = np.ones(n, bool)
+        keep[[k, kc]] = False
+        return lam[keep]
+
+    def double_hopf(u):
+        lam = others(u)
+        return float(np.prod(lam[lam.imag > 0].real))
+
+    def zero_hopf(u):
+        return float(np.prod(others(u)).real)
+
+    return {"l1": l1, "double_hopf": double_hopf, "zero_hopf": zero_hopf}, others
+
+
+def _segment_chain(model, p, along: str, locate: str, u0: np.ndarray, c: np.ndarray, sign: float,
+                   settings: ContinuationSettings, scale: np.ndarray, lower, upper,
+                   progress, max_segments: int = 20) -> tuple[list[np.ndarray], list[HopfSystem],
+                                                              list[Branch]]:
+    """Continue from u0 in direction ``sign`` of ``along``, restarting when q degrades."""
+    n = model.n_states
+    pieces, systems, branches = [], [], []
+    direction = np.zeros(u0.size)
+    direction[-1] = sign
+    steps_left = settings.max_steps
+    for _ in range(max_segments):
+        system = HopfSystem(model, p, [locate, along], c)
+        system.set_row_scale(u0)
+
+        def degraded(u, n=n):
+            q = u[n:2 * n] + 1j * u[2 * n:3 * n]
+            return "renormalize" if np.linalg.norm(q) > RENORMALIZE else None
+
+        mons, _ = _monitors(model, system)
+        seg_settings = ContinuationSettings(**{**settings.__dict__, "max_steps": steps_left})
+        br = continue_branch(system.residual, system.jacobian, u0, direction, seg_settings, scale,
+                             lower, upper, mons, degraded, progress)
+        pieces.append(br.points)
+        systems.append(system)
+        branches.append(br)
+        steps_left -= len(br) - 1
+        if br.status != "stopped" or br.message != "renormalize" or steps_left <= 0:
+            break
+        u0 = br.points[-1].copy()
+        q = u0[n:2 * n] + 1j * u0[2 * n:3 * n]
+        c = q / np.linalg.norm(q)
+        u0[n:2 * n], u0[2 * n:3 * n] = (q / np.vdot(c, q)).real, (q / np.vdot(c, q)).imag
+        direction = br.tangents[-1] * br.scale
+    return pieces, systems, branches
+
+
+def hopf_curve(model, start: HopfPoint, along: str = "V", locate: str = "Fz",
+               along_range: tuple[float, float] | None = None,
+               locate_range: tuple[float, float] | None = None,
+               settings: ContinuationSettings | None = None, progress: bool | str = False,
+               locate_special: bool = True) -> HopfCurve:
+    """Continue the Hopf curve through ``start`` in (along, locate), both ways, inside the box.
+
+    Default box: along in [start/4, 4 start], locate in [0, 4 start] (SI). The arclength is
+    scaled by the box sizes; ``settings`` defaults to steps of at most 2 % of the box.
+    """
+    if along == locate:
+        raise HopfError(f"along and locate must differ (both {along!r})")
+    ia, il = param_index(model, along), param_index(model, locate)
+    p = start.p.copy()
+    a0, b0 = float(p[ia]), float(p[il])
+    along_range = along_range or (a0 / 4, 4 * a0)
+    locate_range = locate_range or (0.0, 4 * abs(b0))
+    n = model.n_states
+    c = start.q / np.linalg.norm(start.q)
+    q = start.q / np.vdot(c, start.q)
+    u0 = np.r_[start.x, q.real, q.imag, start.omega, b0, a0]
+    scale = np.r_[np.maximum(np.abs(start.x), 1.0), np.ones(2 * n), max(start.omega, 1.0),
+                  max(np.ptp(locate_range), 1e-12), max(np.ptp(along_range), 1e-12)]
+    settings = settings or ContinuationSettings(h0=0.005, h_min=1e-7, h_max=0.02, max_steps=400,
+                                                tol=1e-11)
+    lower = np.r_[np.full(3 * n + 1, -np.inf), locate_range[0], along_range[0]]
+    upper = np.r_[np.full(3 * n + 1, np.inf), locate_range[1], along_range[1]]
+    parts = {}
+    for sign in (-1.0, 1.0):
+        desc = f"Hopf curve {'down' if sign < 0 else 'up'}" if progress else False
+        parts[sign] = _segment_chain(model, p, along, locate, u0, c, sign, settings, scale,
+                                     lower, upper, desc)
+    back, fwd = _chain(*parts[-1.0][:2]), _chain(*parts[1.0][:2])
+    back_br, fwd_br = parts[-1.0][2], parts[1.0][2]
+    back_sys, fwd_sys = parts[-1.0][1], parts[1.0][1]
+    chain = back[::-1] + fwd[1:]  # the start point once
+    U = np.array([u for u, _ in chain])
+    owners = [s for _, s in chain]
+    hp = [make_hopf_point(model, s, u, locate) for u, s in zip(U, owners, strict=True)]
+    curve = HopfCurve(
+        along, locate, np.array([h.value(along) for h in hp]), np.array([h.value(locate) for h in hp]),
+        np.array([h.omega for h in hp]), np.array([h.l1 for h in hp]), [h.criticality for h in hp],
+        [h.mode for h in hp], np.array([h.x for h in hp]),
+        (back_br[-1].status, fwd_br[-1].status), (back_br[-1].message, fwd_br[-1].message),
+        steps=sum(len(b) - 1 for b in back_br + fwd_br))
+    if locate_special:
+        for br, sys in zip(back_br + fwd_br, back_sys + fwd_sys, strict=True):
+            curve.special += _special_points(model, sys, br, along, locate)
+        curve.special.sort(key=lambda s: s.along)
+    return curve
+
+
+def _chain(pieces: list[np.ndarray], systems: list[HopfSystem]) -> list[tuple[np.ndarray, HopfSystem]]:
+    """Points of consecutive segments with their systems, each restart point once."""
+    out = []
+    for i, (pts, sys) in enumerate(zip(pieces, systems, strict=True)):
+        out += [(u, sys) for u in (pts if i == 0 else pts[1:])]
+    return out
+
+
+def _special_points(model, system: HopfSystem, br: Branch, along: str, locate: str) -> list[SpecialPoint]:
+    mons, others = _monitors(model, system)
+    out = []
+    for ev in br.events:
+        if ev.name == "l1" and _degenerate_pair(br, ev, model, system):
+            continue  # l1 identically ~0 (a linear model): no GH point
+        res = locate_event(system.residual, system.jacobian, br, ev, mons[ev.name])
+        x, qr, qi, om, p = system.split(res.u)
+        sp = SpecialPoint(SPECIAL[ev.name], float(p[param_index(model, along)]),
+                          float(p[param_index(model, locate)]), abs(float(om)), res.converged,
+                          res.message)
+        if ev.name == "double_hopf":
+            lam = others(res.u)
+            lam = lam[lam.imag > 0]
+            if lam.size:
+                sp.other_omega = float(lam[np.argmin(np.abs(lam.real))].imag)
+        out.append(sp)
+    return out
+
+
+def _degenerate_pair(br: Branch, ev: Event, model, system: HopfSystem) -> bool:
+    """True if l1 is zero to round-off at both ends of an l1 sign change."""
+    for u in br.points[ev.index:ev.index + 2]:
+        x, qr, qi, om, p = system.split(u)
+        ly = lyapunov_coefficient(model, x, p, abs(float(om)), qr + 1j * qi)
+        if classify(ly.l1, ly.terms_scale) != DEGENERATE:
+            return False
+    return True
+
+
+def curve_at(model, curve: HopfCurve, values: Sequence[float], p: Sequence[float]) -> list[HopfPoint | None]:
+    """Hopf points of ``curve`` at given ``along`` values (Newton at fixed along, started from
+    the curve interpolated there); None where the value is outside the curve's range."""
+    from .hopf import refine_hopf
+
+    ia = param_index(model, curve.along)
+    il = param_index(model, curve.locate)
+    out: list[HopfPoint | None] = []
+    for v in values:
+        d = curve.along_values - v
+        sign = np.flatnonzero(np.sign(d[:-1]) * np.sign(d[1:]) <= 0)
+        if sign.size == 0:
+            out.append(None)
+            continue
+        k = sign[0]
+        t = 0.0 if d[k + 1] == d[k] else d[k] / (d[k] - d[k + 1])
+        pv = np.array(p, dtype=float)
+        pv[ia] = v
+        pv[il] = curve.locate_values[k] + t * (curve.locate_values[k + 1] - curve.locate_values[k])
+        w = curve.omega[k] + t * (curve.omega[k + 1] - curve.omega[k])
+        out.append(refine_hopf(model, pv, curve.locate, x=None, eigenvalue=complex(0.0, w)))
+    return out
