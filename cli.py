@@ -23,6 +23,7 @@ COMMAND_MODULES: list[str] = [
     "nlgshimmy.cli",
     "nlgshimmy.commands.nonlinear",
     "nlgshimmy.commands.linear",
+    "nlgshimmy.commands.bifurcation",
 ]
 
 

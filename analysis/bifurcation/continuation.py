@@ -259,7 +259,7 @@ def continue_branch(residual: Residual, jacobian: Jacobian, u0: Sequence[float],
             if np.any(u_new < lo) or np.any(u_new > hi):
                 status, message = "bounds", "left the box " + _which_bound(u_new, lo, hi)
                 edge = _land_on_bound(rw, jw, w, w_new, lo / s, hi / s, settings)
-                if edge is not None:
+                if edge is not None and np.linalg.norm(edge.u - w) > 1e-12 * (1 + np.linalg.norm(w)):
                     W.append(edge.u)
                     J = jw(edge.u)
                     T.append(null_tangent(J, t) if np.all(np.isfinite(J)) else t)
