@@ -1,0 +1,146 @@
+"""Hopf points, first Lyapunov coefficients and Hopf curves against closed forms,
+the linear boundary and time integration."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from nlgshimmy.analysis.bifurcation.continuation import ContinuationSettings
+from nlgshimmy.analysis.bifurcation.hopf import (
+    DEGENERATE,
+    SUBCRITICAL,
+    SUPERCRITICAL,
+    HopfError,
+    refine_hopf,
+)
+from nlgshimmy.analysis.bifurcation.hopf_curve import hopf_curve
+from nlgshimmy.analysis.bifurcation.hopf_result import HopfAnalysis, hopf_analysis
+from nlgshimmy.analysis.linear.boundary import stability_boundary
+from normal_forms import quadratic_hopf_a
+
+
+@pytest.mark.parametrize("c3, b3", [(-1.5, 0.0), (0.7, 0.4), (-0.3, -2.0)])
+def test_stuart_landau_l1_closed_form(normal_forms, c3, b3):
+    m = normal_forms("stuart_landau")
+    omega = 2.5
+    h = refine_hopf(m, m.param_vector(mu=0.3, omega=omega, c3=c3, b3=b3), "mu")
+    assert abs(h.value("mu")) < 1e-12 and h.omega == pytest.approx(omega, rel=1e-12)
+    assert h.l1 == pytest.approx(2 * c3 / omega, rel=1e-10)
+    assert h.criticality == (SUPERCRITICAL if c3 < 0 else SUBCRITICAL)
+    assert np.vdot(h.q, h.q) == pytest.approx(1.0) and np.vdot(h.p_left, h.q) == pytest.approx(1.0)
+
+
+def test_quadratic_terms_enter_l1_as_guckenheimer_holmes(normal_forms):
+    m = normal_forms("quadratic_hopf")
+    vals = dict(omega=1.3, c3=-0.2, a20=1.0, a11=1.0, a02=1.0, b20=0.3, b11=0.2, b02=1.0)
+    h = refine_hopf(m, m.param_vector(mu=-0.05, **vals), "mu")
+    a = quadratic_hopf_a(**vals)
+    assert h.l1 == pytest.approx(2 * a / vals["omega"], rel=1e-10)
+    # the quadratic terms alone flip the sign here: c3 = -0.2 is supercritical on its own
+    assert a > 0 and h.criticality == SUBCRITICAL
+
+
+def test_bautin_generalized_hopf_located_where_l1_changes_sign(normal_forms):
+    m = normal_forms("bautin")
+    start = refine_hopf(m, m.param_vector(mu=0.1, omega=2.0, c3=-0.8, c5=-1.0), "mu")
+    curve = hopf_curve(m, start, along="c3", locate="mu", along_range=(-1.0, 1.0),
+                       locate_range=(-1.0, 1.0))
+    assert curve.status == ("bounds", "bounds")
+    assert np.allclose(curve.locate_values, 0.0, atol=1e-12)  # the Hopf curve is mu = 0
+    assert curve.along_values.min() == pytest.approx(-1.0) and curve.along_values.max() == pytest.approx(1.0)
+    np.testing.assert_allclose(curve.l1, curve.along_values, rtol=1e-9, atol=1e-12)  # 2 c3 / omega
+    (gh,) = curve.special
+    assert gh.kind == "generalized Hopf" and gh.converged
+    assert abs(gh.along) < 1e-9 and abs(gh.locate) < 1e-12
+    assert {SUPERCRITICAL, SUBCRITICAL} <= set(curve.criticality)
+
+
+def test_no_complex_pair_is_a_clear_error(normal_forms):
+    m = normal_forms("stuart_landau")
+    with pytest.raises(HopfError, match="no complex eigenvalue pair"):
+        refine_hopf(_RealModel(m), m.param_vector(), "mu")
+
+
+class _RealModel:
+    """A model wrapper whose Jacobian has only real eigenvalues (for the error path)."""
+
+    def __init__(self, m):
+        self._m = m
+        self.name, self.state_names, self.param_names = m.name, m.state_names, m.param_names
+        self.output_names, self.n_states = [], m.n_states
+
+    def jac_x(self, x, p):
+        return np.diag([-1.0, -2.0])
+
+    def rhs(self, t, x, p):
+        return np.zeros(2)
+
+    def equilibrium_guess(self, p):
+        return np.zeros(2)
+
+
+def test_nonlinear5_hopf_curve_matches_boundary(compiled):
+    m = compiled("nonlinear5")
+    res = hopf_analysis(m, [10.0, 100.0], locate_range=(0.0, 2e5))
+    assert len(res.curves) == 2 and not any(c.failed for c in res.curves)
+    lateral = next(c for c in res.curves if set(c.mode) == {"lateral"})
+    assert lateral.along_values.min() == pytest.approx(10.0)
+    assert lateral.along_values.max() == pytest.approx(100.0)
+    sel = np.linspace(0, len(lateral) - 1, 9).astype(int)
+    b = stability_boundary(m, lateral.along_values[sel], locate_range=(0.0, 2e5), rtol=1e-9,
+                           neutral_tol=1e-12)
+    for k in sel:
+        same = [c for c in b.crossings if c.along == lateral.along_values[k]
+                and abs(2 * np.pi * c.frequency_hz - lateral.omega[k]) < 1e-3 * lateral.omega[k]]
+        assert len(same) == 1
+        assert same[0].value == pytest.approx(lateral.locate_values[k], rel=1e-6)
+
+
+def test_nonlinear5_l1_matches_amplitude_decay_at_the_hopf_point(compiled):
+    """At the Hopf point d|z|/dt = omega l1 |z|^3, so 1/|z|^2 grows with slope -2 omega l1.
+
+    Measured by integrating f (scipy DOP853, independent of the code under test) from
+    x* + 2 Re(r0 q) for r0 = 0.5 and 1; the slope carries an O(r0^2) error from the
+    quintic terms, removed by Richardson extrapolation to r0 = 0.
+    """
+    m = compiled("nonlinear5")
+    h = refine_hopf(m, m.param_vector(V=30.0, Fz=5.0e4), "Fz")
+    assert h.mode == "lateral" and h.criticality == SUPERCRITICAL
+    predicted = -2 * h.omega * h.l1
+    slopes = []
+    for r0 in (0.5, 1.0):
+        T = 0.5 / (predicted * r0**2)  # 1/|z|^2 grows by 50 %
+        t = np.linspace(0.0, T, 2001)
+        sol = solve_ivp(lambda _t, x: m.rhs(0.0, x, h.p), (0.0, T), h.x + 2 * np.real(r0 * h.q),
+                        method="DOP853", rtol=1e-10, atol=1e-12, t_eval=t)
+        z = np.conj(h.p_left) @ (sol.y - h.x[:, None])
+        slopes.append(np.polyfit(sol.t, 1 / np.abs(z) ** 2, 1)[0])
+    assert slopes[0] == pytest.approx(predicted, rel=0.05)  # O(r0^2) off at r0 = 0.5
+    extrapolated = (4 * slopes[0] - slopes[1]) / 3
+    assert extrapolated == pytest.approx(predicted, rel=0.01)
+
+
+def test_linear5_l1_is_zero_degenerate(compiled):
+    m = compiled("linear5")
+    b = stability_boundary(m, [30.0])
+    res = hopf_analysis(m, [30.0], curves=False)
+    assert len(res.points) == len([c for c in b.crossings if c.frequency_hz > 0]) > 0
+    assert all(h.criticality == DEGENERATE and abs(h.l1) < 1e-12 for h in res.points)
+
+
+def test_save_load_roundtrip(compiled, tmp_path):
+    m = compiled("nonlinear5")
+    res = hopf_analysis(m, [20.0, 40.0], locate_range=(0.0, 2e5),
+                        settings=ContinuationSettings(h0=0.01, h_max=0.05, max_steps=100))
+    res.save(tmp_path)
+    back = HopfAnalysis.load(tmp_path)
+    assert back.model_hash == m.hash and back.params["V"] == res.params["V"]
+    assert len(back.curves) == len(res.curves) and len(back.points) == len(res.points)
+    for a, b in zip(back.curves, res.curves, strict=True):
+        np.testing.assert_array_equal(a.along_values, b.along_values)
+        np.testing.assert_array_equal(a.locate_values, b.locate_values)
+        assert a.criticality == b.criticality and a.status == b.status
+    np.testing.assert_array_equal(back.points[0].q, res.points[0].q)
+    back.plot()
