@@ -59,7 +59,13 @@ class HopfAnalysis:
 
     @property
     def special(self) -> list[SpecialPoint]:
-        return [s for c in self.curves for s in c.special]
+        """Special points of all curves; a double-Hopf point found on both of its curves
+        (same place to 1e-6 relative) is listed once."""
+        out: list[SpecialPoint] = []
+        for s in (s for c in self.curves for s in c.special):
+            if not any(o.kind == s.kind == "double Hopf" and _same_place(o, s) for o in out):
+                out.append(s)
+        return out
 
     def summary(self) -> list[str]:
         """Human-readable lines: one per point (first 20), curve and special point."""
@@ -184,6 +190,11 @@ class HopfAnalysis:
         set_param_axis(ax, "y", self.locate, suffix=" (Hopf)")
         ax.set_title(f"{self.model}: Hopf curves", fontsize=10)
         return ax
+
+
+def _same_place(a: SpecialPoint, b: SpecialPoint, rtol: float = 1e-6) -> bool:
+    return (abs(a.along - b.along) <= rtol * max(abs(a.along), 1e-300)
+            and abs(a.locate - b.locate) <= rtol * max(abs(a.locate), 1e-300))
 
 
 def _runs(c: HopfCurve):
