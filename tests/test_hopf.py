@@ -83,7 +83,9 @@ class _RealModel:
 
 def test_nonlinear5_hopf_curve_matches_boundary(compiled):
     m = compiled("nonlinear5")
-    res = hopf_analysis(m, [10.0, 100.0], locate_range=(0.0, 2e5))
+    res = hopf_analysis(m, [10.0, 30.0, 100.0], locate_range=(0.0, 2e5))
+    # 5 crossings seed 2 curves: the ones at V = 30 (and 100) lie on the curves from V = 10
+    assert len(res.points) == 5
     assert len(res.curves) == 2 and not any(c.failed for c in res.curves)
     lateral = next(c for c in res.curves if set(c.mode) == {"lateral"})
     assert lateral.along_values.min() == pytest.approx(10.0)
@@ -144,3 +146,25 @@ def test_save_load_roundtrip(compiled, tmp_path):
         assert a.criticality == b.criticality and a.status == b.status
     np.testing.assert_array_equal(back.points[0].q, res.points[0].q)
     back.plot()
+
+
+def test_failing_hopf_continuation_keeps_its_last_good_point(compiled):
+    """A corrector that cannot converge (1 iteration to 1e-14) ends both sides at the start."""
+    m = compiled("nonlinear5")
+    start = refine_hopf(m, m.param_vector(V=30.0, Fz=5.0e4), "Fz")
+    bad = ContinuationSettings(h0=0.01, h_min=1e-3, max_iter=1, tol=1e-14)
+    curve = hopf_curve(m, start, along_range=(10.0, 100.0), locate_range=(0.0, 2e5), settings=bad)
+    assert curve.status == ("step_too_small", "step_too_small") and curve.failed
+    assert len(curve) == 1 and curve.along_values[0] == pytest.approx(30.0)
+    assert curve.locate_values[0] == pytest.approx(start.value("Fz"), rel=1e-12)
+    assert "corrector failed" in curve.messages[0]
+
+
+def test_bogdanov_takens_end_is_reported(normal_forms):
+    """Continuing mu = 0 of Stuart-Landau in omega towards 0 stops where omega vanishes."""
+    m = normal_forms("stuart_landau")
+    start = refine_hopf(m, m.param_vector(mu=0.1, omega=0.5, c3=-1.0), "mu")
+    curve = hopf_curve(m, start, along="omega", locate="mu", along_range=(1e-9, 1.0),
+                       locate_range=(-1.0, 1.0))
+    assert curve.status[0] == "stopped" and "Bogdanov-Takens" in curve.messages[0]
+    assert curve.status[1] == "bounds" and curve.along_values.max() == pytest.approx(1.0)

@@ -16,7 +16,10 @@ their zeros located (secant on the arclength, every trial corrected onto the cur
 The normalization vector c of the eigenvector is the start eigenvector; when the
 eigenvector has turned so far that |q| > ``RENORMALIZE`` (c^H q = 1 keeps it finite only
 while q has a component along c), the branch is restarted from its last point with a new
-c, so a curve is a chain of segments, reported as one.
+c, so a curve is a chain of segments, reported as one. A curve also ends (status
+``"stopped"``, with the reason) where omega -> 0 (a Bogdanov-Takens point) or where the
+equilibrium leaves the model's domain (an output ``*_margin`` <= 0, e.g. the gas spring
+fully compressed).
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..linear.equilibrium import EquilibriumError, check_domain
 from .continuation import Branch, ContinuationSettings, Event, continue_branch, locate_event
 from .hopf import (
     DEGENERATE,
@@ -40,6 +44,8 @@ from .hopf import (
 
 #: restart a segment when |q| exceeds this (normalization c^H q = 1 degrading)
 RENORMALIZE = 4.0
+#: a curve ends (status "stopped") where omega falls below this fraction of its start value
+OMEGA_MIN = 1e-6
 #: names of the special points by monitor
 SPECIAL = {"l1": "generalized Hopf", "double_hopf": "double Hopf", "zero_hopf": "zero-Hopf"}
 
@@ -130,14 +136,21 @@ def _segment_chain(model, p, along: str, locate: str, u0: np.ndarray, c: np.ndar
     pieces, systems, branches = [], [], []
     direction = np.zeros(u0.size)
     direction[-1] = sign
+    omega0 = abs(float(u0[3 * n]))
+    lower = np.array(lower, dtype=float)
+    lower[3 * n] = OMEGA_MIN * omega0  # omega -> 0 ends the curve (a Bogdanov-Takens point)
     steps_left = settings.max_steps
     for _ in range(max_segments):
         system = HopfSystem(model, p, [locate, along], c)
         system.set_row_scale(u0)
 
-        def degraded(u, n=n):
-            q = u[n:2 * n] + 1j * u[2 * n:3 * n]
-            return "renormalize" if np.linalg.norm(q) > RENORMALIZE else None
+        def degraded(u, n=n, system=system):
+            x, qr, qi, om, pu = system.split(u)
+            try:
+                check_domain(model, x, pu)
+            except EquilibriumError as exc:
+                return str(exc)
+            return "renormalize" if np.linalg.norm(qr + 1j * qi) > RENORMALIZE else None
 
         mons, _ = _monitors(model, system)
         seg_settings = ContinuationSettings(**{**settings.__dict__, "max_steps": steps_left})
@@ -154,6 +167,11 @@ def _segment_chain(model, p, along: str, locate: str, u0: np.ndarray, c: np.ndar
         c = q / np.linalg.norm(q)
         u0[n:2 * n], u0[2 * n:3 * n] = (q / np.vdot(c, q)).real, (q / np.vdot(c, q)).imag
         direction = br.tangents[-1] * br.scale
+    last = branches[-1]
+    if last.status == "bounds" and f"(component {3 * n} " in last.message:
+        last.status = "stopped"
+        last.message = (f"the frequency fell to {last.points[-1, 3 * n]:.3g} rad/s: the Hopf "
+                        f"curve ends at a Bogdanov-Takens point")
     return pieces, systems, branches
 
 

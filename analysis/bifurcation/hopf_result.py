@@ -36,9 +36,9 @@ from .continuation import ContinuationSettings
 from .hopf import SUBCRITICAL, SUPERCRITICAL, HopfPoint, hopf_points_from_boundary, param_index
 from .hopf_curve import HopfCurve, SpecialPoint, hopf_curve
 
-#: a crossing lies on a computed curve if the curve (interpolated linearly between its
-#: points) passes within this relative distance at the same frequency (to 1e-3)
-ON_CURVE_RTOL = 1e-2
+#: a crossing lies on a computed curve if the curve's polyline passes within this distance
+#: (in units of the window's size) at the same frequency (to 2 %)
+ON_CURVE_DIST = 5e-3
 
 
 @dataclass
@@ -229,16 +229,27 @@ def _read_csv(path: Path) -> list[dict]:
         return list(csv.DictReader(fh))
 
 
-def _on_curve(h: HopfPoint, curves: list[HopfCurve], along: str, locate: str) -> bool:
-    a, b = h.value(along), h.value(locate)
+def _on_curve(h: HopfPoint, curves: list[HopfCurve], along: str, locate: str,
+              spans: tuple[float, float]) -> bool:
+    """True if a computed curve passes the point ``h`` at its frequency.
+
+    Distance from the point to the curve's polyline in window-scaled coordinates below
+    ``ON_CURVE_DIST``, with the frequency at the nearest polyline point within 2 %.
+    """
+    a, b = h.value(along) / spans[0], h.value(locate) / spans[1]
     for c in curves:
-        d = c.along_values - a
-        for k in np.flatnonzero(np.sign(d[:-1]) * np.sign(d[1:]) <= 0):
-            t = 0.0 if d[k + 1] == d[k] else d[k] / (d[k] - d[k + 1])
-            bc = c.locate_values[k] + t * (c.locate_values[k + 1] - c.locate_values[k])
-            wc = c.omega[k] + t * (c.omega[k + 1] - c.omega[k])
-            if abs(bc - b) <= ON_CURVE_RTOL * max(abs(b), 1.0) and abs(wc - h.omega) <= 1e-3 * h.omega:
-                return True
+        P = np.c_[c.along_values / spans[0], c.locate_values / spans[1]]
+        if len(P) == 1:
+            P = np.vstack([P, P])
+        d = P[1:] - P[:-1]
+        L2 = np.maximum((d ** 2).sum(axis=1), 1e-300)
+        t = np.clip(((a - P[:-1, 0]) * d[:, 0] + (b - P[:-1, 1]) * d[:, 1]) / L2, 0.0, 1.0)
+        near = P[:-1] + t[:, None] * d
+        dist = np.hypot(near[:, 0] - a, near[:, 1] - b)
+        k = int(np.argmin(dist))
+        w = c.omega[k] + t[k] * (c.omega[min(k + 1, len(c.omega) - 1)] - c.omega[k])
+        if dist[k] <= ON_CURVE_DIST and abs(w - h.omega) <= 0.02 * h.omega:
+            return True
     return False
 
 
@@ -269,8 +280,9 @@ def hopf_analysis(model, values: Sequence[float], along: str = "V", locate: str 
     values_arr = boundary.values
     if curves and values_arr.size > 1 and np.ptp(values_arr) > 0:
         window = (float(values_arr.min()), float(values_arr.max()))
+        spans = (window[1] - window[0], float(locate_range[1] - locate_range[0]))
         for h in sorted(points, key=lambda h: h.value(along)):
-            if _on_curve(h, result.curves, along, locate):
+            if _on_curve(h, result.curves, along, locate, spans):
                 continue
             c = hopf_curve(model, h, along, locate, window, locate_range, settings,
                            progress=progress)
