@@ -168,3 +168,28 @@ def test_bogdanov_takens_end_is_reported(normal_forms):
                        locate_range=(-1.0, 1.0))
     assert curve.status[0] == "stopped" and "Bogdanov-Takens" in curve.messages[0]
     assert curve.status[1] == "bounds" and curve.along_values.max() == pytest.approx(1.0)
+
+
+def test_cli_hopf_writes_results(tmp_path, capsys):
+    from nlgshimmy.cli import main
+
+    assert main(["hopf", "--model", "nonlinear5", "--values", "20,60", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "2 curve(s)" in out and "supercritical" in out
+    for name in ("hopf_points.csv", "hopf_curves.csv", "hopf_special.csv", "hopf.json", "hopf.png"):
+        assert (tmp_path / name).is_file()
+    res = HopfAnalysis.load(tmp_path)
+    assert res.model == "nonlinear5" and {c.status for c in res.curves} == {("bounds", "bounds")}
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--along", "nope", "--values", "10"], "parameter 'nope' does not exist"),
+    (["--values", "-5"], "outside its valid range"),
+    (["--values", "10", "--h-max", "2"], "--h-max must be in"),
+    (["--values", "10", "--set", "V=3"], "conflicts with --along V"),
+])
+def test_cli_hopf_bad_input(tmp_path, capsys, argv, match):
+    from nlgshimmy.cli import main
+
+    assert main(["hopf", "--model", "nonlinear5", *argv, "--out", str(tmp_path)]) == 2
+    assert match in capsys.readouterr().err
