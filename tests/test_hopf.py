@@ -18,6 +18,7 @@ from nlgshimmy.analysis.bifurcation.hopf import (
 from nlgshimmy.analysis.bifurcation.hopf_curve import hopf_curve
 from nlgshimmy.analysis.bifurcation.hopf_result import HopfAnalysis, hopf_analysis
 from nlgshimmy.analysis.linear.boundary import stability_boundary
+from nlgshimmy.analysis.linear.equilibrium import solve_equilibrium
 from normal_forms import quadratic_hopf_a
 
 
@@ -100,28 +101,39 @@ def test_nonlinear5_hopf_curve_matches_boundary(compiled):
         assert same[0].value == pytest.approx(lateral.locate_values[k], rel=1e-6)
 
 
-def test_nonlinear5_l1_matches_amplitude_decay_at_the_hopf_point(compiled):
-    """At the Hopf point d|z|/dt = omega l1 |z|^3, so 1/|z|^2 grows with slope -2 omega l1.
+@pytest.mark.parametrize("past", [0.0, 0.01])
+def test_nonlinear5_l1_matches_amplitude_law_of_time_integration(compiled, past):
+    """Near the Hopf point d|z|/dt = mu |z| + omega l1 |z|^3, i.e. u = 1/|z|^2 obeys
+    u(t) = u0 e^(-2 mu t) - 2 omega l1 (1 - e^(-2 mu t)) / (2 mu).
 
-    Measured by integrating f (scipy DOP853, independent of the code under test) from
-    x* + 2 Re(r0 q) for r0 = 0.5 and 1; the slope carries an O(r0^2) error from the
-    quintic terms, removed by Richardson extrapolation to r0 = 0.
+    At the point (mu = 0) and 1 % of Fz past it (mu from the eigenvalue there), f is
+    integrated (scipy DOP853, independent of the code under test) from x* + 2 Re(r0 q) for
+    r0 = 0.5 and 1, and l1 is fitted from |z| = |<p, x - x*>|. The fit carries an O(r0^2)
+    error from the quintic terms, removed by Richardson extrapolation to r0 = 0.
     """
     m = compiled("nonlinear5")
     h = refine_hopf(m, m.param_vector(V=30.0, Fz=5.0e4), "Fz")
     assert h.mode == "lateral" and h.criticality == SUPERCRITICAL
-    predicted = -2 * h.omega * h.l1
-    slopes = []
+    p = h.p.copy()
+    p[m.param_names.index("Fz")] *= 1 + past
+    x_eq = solve_equilibrium(m, p)
+    lam = np.linalg.eigvals(m.jac_x(x_eq, p))
+    mu = float(lam[np.argmin(np.abs(lam - 1j * h.omega))].real)
+    assert mu > 1e-4 if past else abs(mu) < 1e-9
+    fitted = []
     for r0 in (0.5, 1.0):
-        T = 0.5 / (predicted * r0**2)  # 1/|z|^2 grows by 50 %
+        T = 0.5 / (-2 * h.omega * h.l1 * r0**2)  # 1/|z|^2 grows by ~50 %
         t = np.linspace(0.0, T, 2001)
-        sol = solve_ivp(lambda _t, x: m.rhs(0.0, x, h.p), (0.0, T), h.x + 2 * np.real(r0 * h.q),
+        sol = solve_ivp(lambda _t, x: m.rhs(0.0, x, p), (0.0, T), x_eq + 2 * np.real(r0 * h.q),
                         method="DOP853", rtol=1e-10, atol=1e-12, t_eval=t)
-        z = np.conj(h.p_left) @ (sol.y - h.x[:, None])
-        slopes.append(np.polyfit(sol.t, 1 / np.abs(z) ** 2, 1)[0])
-    assert slopes[0] == pytest.approx(predicted, rel=0.05)  # O(r0^2) off at r0 = 0.5
-    extrapolated = (4 * slopes[0] - slopes[1]) / 3
-    assert extrapolated == pytest.approx(predicted, rel=0.01)
+        u = 1 / np.abs(np.conj(h.p_left) @ (sol.y - x_eq[:, None])) ** 2
+        decay = np.exp(-2 * mu * t)
+        g = -np.expm1(-2 * mu * t) / (2 * mu) if mu != 0 else t
+        slope = np.sum((u - u[0] * decay) * g) / np.sum(g * g)  # = -2 omega l1
+        fitted.append(-slope / (2 * h.omega))
+    assert fitted[0] == pytest.approx(h.l1, rel=0.06)  # O(r0^2) off at r0 = 0.5
+    # past the point the local cubic coefficient differs from l1 at the point by O(past)
+    assert (4 * fitted[0] - fitted[1]) / 3 == pytest.approx(h.l1, rel=0.01 + 0.5 * past)
 
 
 def test_linear5_l1_is_zero_degenerate(compiled):
