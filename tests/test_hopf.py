@@ -136,6 +136,32 @@ def test_nonlinear5_l1_matches_amplitude_law_of_time_integration(compiled, past)
     assert (4 * fitted[0] - fitted[1]) / 3 == pytest.approx(h.l1, rel=0.01 + 0.5 * past)
 
 
+def test_nonlinear9_l1_matches_cvodes_amplitude_decay(compiled):
+    """The same law at a Hopf point of the 9th-order model (moving static stroke), from
+    CasADi's CVODES on the generated ``dae`` (the stiff axial mode rules out DOP853)."""
+    import casadi as ca
+
+    m = compiled("nonlinear9")
+    # from 3.5 % below the lateral onset; the lateral pair is named (the default, the pair of
+    # largest real part, is the neutral axial mode)
+    h = refine_hopf(m, m.param_vector(V=50.0, Fz=7.0e4), "Fz", eigenvalue=110j)
+    assert h.mode == "lateral" and h.criticality == SUPERCRITICAL
+    assert h.value("Fz") == pytest.approx(72540.05, rel=1e-6)
+    assert h.x[m.state_index("eta")] > 0  # the static stroke is part of the Hopf system
+    fitted = []
+    for r0 in (0.5, 1.0):
+        T = 0.3 / (-2 * h.omega * h.l1 * r0**2)
+        t = np.linspace(0.0, T, 2001)
+        integ = ca.integrator("hopf_check", "cvodes", m.casadi_function("dae"), 0.0, t[1:],
+                              {"abstol": 1e-14, "reltol": 1e-10, "max_num_steps": 10**6})
+        x0 = h.x + 2 * np.real(r0 * h.q)
+        X = np.c_[x0, np.array(integ(x0=x0, p=h.p)["xf"])]
+        u = 1 / np.abs(np.conj(h.p_left) @ (X - h.x[:, None])) ** 2
+        fitted.append(-np.polyfit(t, u, 1)[0] / (2 * h.omega))
+    assert fitted[0] == pytest.approx(h.l1, rel=0.03)
+    assert (4 * fitted[0] - fitted[1]) / 3 == pytest.approx(h.l1, rel=0.005)
+
+
 def test_linear5_l1_is_zero_degenerate(compiled):
     m = compiled("linear5")
     b = stability_boundary(m, [30.0])

@@ -56,21 +56,29 @@ class NewtonResult:
 
 def newton(residual: Residual, jacobian: Jacobian, u0: np.ndarray, tol: float = 1e-10,
            max_iter: int = 12, border: tuple[np.ndarray, float] | None = None,
-           scale: np.ndarray | None = None, step_tol: float = 1e-13) -> NewtonResult:
+           scale: np.ndarray | None = None, step_tol: float = 1e-13,
+           damped: bool = False) -> NewtonResult:
     """Newton on r(u) = 0 (square), or on [r(u); b^T u - c] = 0 with ``border = (b, c)``.
 
     ``tol`` bounds max|r| (the residual's own units); the iteration also stops when a
     step is below ``step_tol`` in scaled units (round-off floor). ``scale`` [units of u]
     is used only for that step test. A non-finite residual or a singular matrix ends it
-    unconverged with a message.
+    unconverged with a message. ``damped`` halves a step (up to 20 times) whose residual
+    is not finite or not smaller: for starts far from the solution; a continuation
+    corrector stays undamped, so that a bad step shrinks h instead.
     """
     u = np.array(u0, dtype=float)
     scale = np.ones_like(u) if scale is None else np.asarray(scale, dtype=float)
     norm = np.inf
+
+    def full_residual(v):
+        r = np.asarray(residual(v), dtype=float)
+        return np.append(r, border[0] @ v - border[1]) if border is not None else r
+
+    r_next = None
     for it in range(max_iter + 1):
-        r = np.asarray(residual(u), dtype=float)
-        if border is not None:
-            r = np.append(r, border[0] @ u - border[1])
+        r = full_residual(u) if r_next is None else r_next
+        r_next = None
         if not np.all(np.isfinite(r)):
             return NewtonResult(u, False, it, np.inf, "residual not finite")
         norm = float(np.max(np.abs(r))) if r.size else 0.0
@@ -87,11 +95,17 @@ def newton(residual: Residual, jacobian: Jacobian, u0: np.ndarray, tol: float = 
             return NewtonResult(u, False, it, norm, "singular Jacobian")
         if not np.all(np.isfinite(du)):
             return NewtonResult(u, False, it, norm, "singular Jacobian")
+        if damped:
+            for _ in range(20):
+                r_next = full_residual(u + du)
+                if np.all(np.isfinite(r_next)) and np.max(np.abs(r_next)) < norm:
+                    break
+                du = du / 2
+            else:
+                r_next = None
         u = u + du
         if np.max(np.abs(du / scale)) <= step_tol * (1 + np.max(np.abs(u / scale))):
-            r = np.asarray(residual(u), dtype=float)
-            if border is not None:
-                r = np.append(r, border[0] @ u - border[1])
+            r = full_residual(u)
             norm = float(np.max(np.abs(r))) if r.size else 0.0
             ok = bool(np.all(np.isfinite(r))) and norm <= 1e3 * tol
             return NewtonResult(u, ok, it + 1, norm, "" if ok else "stagnated")

@@ -237,20 +237,23 @@ def make_hopf_point(model, system: HopfSystem, u: np.ndarray, free: str,
 
 
 def refine_hopf(model, p: Sequence[float], free: str, x: np.ndarray | None = None,
-                eigenvalue: complex | None = None, tol: float = 1e-12,
+                eigenvalue: complex | None = None, tol: float = 1e-11,
                 max_iter: int = 30) -> HopfPoint:
     """Newton on the extended system for the Hopf point near ``p``, solving for ``free``.
 
     The start is the equilibrium at ``p`` and its eigenpair nearest ``eigenvalue`` (default:
-    the complex pair of largest real part), e.g. a crossing found by ``boundary``. Raises
-    :class:`HopfError` when Newton does not converge or the frequency collapses to 0.
+    the complex pair of largest real part), e.g. a crossing found by ``boundary``. Give
+    ``eigenvalue`` for models with a neutral pair (the 9th-order axial mode, Re ~ -1e-7
+    1/s at every load), which the default would pick. ``tol`` bounds the row-scaled
+    residual (Newton is damped: the start may be far). Raises :class:`HopfError` when
+    Newton does not converge or the frequency collapses to 0.
     """
     x0, lam, v = start_guess(model, p, x, eigenvalue)
     system = HopfSystem(model, p, [free], v)  # c = v: c^H q = 1 at the start
     u0 = system.pack(x0, v, lam.imag, [float(np.asarray(p)[param_index(model, free)])])
     system.set_row_scale(u0)
     res = newton(system.residual, system.jacobian, u0, tol=tol, max_iter=max_iter,
-                 scale=np.maximum(np.abs(u0), 1.0))
+                 scale=np.maximum(np.abs(u0), 1.0), damped=True)
     if not res.converged:
         raise HopfError(f"{model.name}: Newton on the Hopf system did not converge from "
                         f"{free} = {u0[-1]:g} ({res.message}, scaled residual "
