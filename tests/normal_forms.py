@@ -14,7 +14,8 @@ Closed forms (Kuznetsov's normalization <q, q> = 1, which gives x - x* ~ 2 Re(z 
 l1 = 2 c3 / omega at mu = 0 for ``stuart_landau`` and ``bautin``; the cycle of
 ``stuart_landau`` has radius r = sqrt(-mu / c3) and angular frequency omega + b3 r^2;
 ``bautin`` has its GH point at c3 = 0, mu = 0 and its fold of cycles on c3^2 = 4 c5 mu
-(r^2 = -c3 / (2 c5) there). For ``quadratic_hopf`` at mu = 0 (Guckenheimer & Holmes,
+(r^2 = -c3 / (2 c5) there). ``ring_hopf`` has the closed Hopf curve mu^2 + b3^2 = 1.
+For ``quadratic_hopf`` at mu = 0 (Guckenheimer & Holmes,
 eq. 3.4.11) r' = a r^3 with
 
     a = (f_xxx + f_xyy + g_xxy + g_yyy) / 16
@@ -78,6 +79,17 @@ def bautin() -> SymbolicModel:
     return _model("bautin", ("mu", "omega", "c3", "c5"), rhs)
 
 
+def ring_hopf() -> SymbolicModel:
+    """dz/dt = (mu^2 + b3^2 - 1 + i omega) z + c3 |z|^2 z: the Hopf curve is the unit circle
+    of (mu, b3), a closed curve."""
+    def rhs(x, y, p):
+        r2 = x**2 + y**2
+        re = p["mu"] ** 2 + p["b3"] ** 2 - 1 + p["c3"] * r2
+        return [re * x - p["omega"] * y, p["omega"] * x + re * y]
+
+    return _model("ring_hopf", ("mu", "omega", "c3", "b3"), rhs)
+
+
 def quadratic_hopf() -> SymbolicModel:
     """Stuart-Landau (b3 = 0) plus general quadratic terms: B enters l1."""
     names = ("mu", "omega", "c3", "a20", "a11", "a02", "b20", "b11", "b02")
@@ -101,4 +113,5 @@ def quadratic_hopf_a(omega: float, c3: float, a20: float, a11: float, a02: float
     return cubic + (fxy * (fxx + fyy) - gxy * (gxx + gyy) - fxx * gxx + fyy * gyy) / (16 * omega)
 
 
-BUILDERS = {"stuart_landau": stuart_landau, "bautin": bautin, "quadratic_hopf": quadratic_hopf}
+BUILDERS = {"stuart_landau": stuart_landau, "bautin": bautin, "quadratic_hopf": quadratic_hopf,
+            "ring_hopf": ring_hopf}

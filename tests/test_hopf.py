@@ -58,6 +58,19 @@ def test_bautin_generalized_hopf_located_where_l1_changes_sign(normal_forms):
     assert {SUPERCRITICAL, SUBCRITICAL} <= set(curve.criticality)
 
 
+def test_closed_hopf_curve_is_traced_once(normal_forms):
+    m = normal_forms("ring_hopf")
+    start = refine_hopf(m, m.param_vector(mu=0.5, b3=0.0, omega=2.0, c3=-1.0), "mu")
+    assert start.value("mu") == pytest.approx(1.0)
+    curve = hopf_curve(m, start, along="b3", locate="mu", along_range=(-2.0, 2.0),
+                       locate_range=(-2.0, 2.0))
+    assert curve.status == ("closed", "closed")
+    np.testing.assert_allclose(np.hypot(curve.along_values, curve.locate_values), 1.0, rtol=1e-10)
+    angle = np.unwrap(np.arctan2(curve.locate_values, curve.along_values))
+    assert abs(angle[-1] - angle[0]) == pytest.approx(2 * np.pi, abs=0.2)  # once round
+    assert set(curve.criticality) == {SUPERCRITICAL} and not curve.special
+
+
 def test_no_complex_pair_is_a_clear_error(normal_forms):
     m = normal_forms("stuart_landau")
     with pytest.raises(HopfError, match="no complex eigenvalue pair"):

@@ -127,15 +127,13 @@ def _monitors(model, system: HopfSystem):
     return {"l1": l1, "double_hopf": double_hopf, "zero_hopf": zero_hopf}, others
 
 
-def _segment_chain(model, p, along: str, locate: str, u0: np.ndarray, c: np.ndarray, sign: float,
-                   settings: ContinuationSettings, scale: np.ndarray, lower, upper,
-                   progress, max_segments: int = 20) -> tuple[list[np.ndarray], list[HopfSystem],
-                                                              list[Branch]]:
-    """Continue from u0 in direction ``sign`` of ``along``, restarting when q degrades."""
+def _segment_chain(model, p, along: str, locate: str, u0: np.ndarray, c: np.ndarray,
+                   direction: np.ndarray, settings: ContinuationSettings, scale: np.ndarray, lower,
+                   upper, progress, max_segments: int = 20) -> tuple[list[np.ndarray],
+                                                                     list[HopfSystem], list[Branch]]:
+    """Continue from u0 along ``direction`` [units of u], restarting when q degrades."""
     n = model.n_states
     pieces, systems, branches = [], [], []
-    direction = np.zeros(u0.size)
-    direction[-1] = sign
     omega0 = abs(float(u0[3 * n]))
     lower = np.array(lower, dtype=float)
     lower[3 * n] = OMEGA_MIN * omega0  # omega -> 0 ends the curve (a Bogdanov-Takens point)
@@ -202,14 +200,20 @@ def hopf_curve(model, start: HopfPoint, along: str = "V", locate: str = "Fz",
                                                 tol=1e-11)
     lower = np.r_[np.full(3 * n + 1, -np.inf), locate_range[0], along_range[0]]
     upper = np.r_[np.full(3 * n + 1, np.inf), locate_range[1], along_range[1]]
-    parts = {}
-    for sign in (-1.0, 1.0):
-        desc = f"Hopf curve {'down' if sign < 0 else 'up'}" if progress else False
-        parts[sign] = _segment_chain(model, p, along, locate, u0, c, sign, settings, scale,
-                                     lower, upper, desc)
-    back, fwd = _chain(*parts[-1.0][:2]), _chain(*parts[1.0][:2])
-    back_br, fwd_br = parts[-1.0][2], parts[1.0][2]
-    back_sys, fwd_sys = parts[-1.0][1], parts[1.0][1]
+    down = np.zeros(u0.size)
+    down[-1] = -1.0  # first towards decreasing along, then exactly the opposite way
+    _, back_sys, back_br = parts = _segment_chain(model, p, along, locate, u0, c, down, settings,
+                                                  scale, lower, upper,
+                                                  "Hopf curve (1/2)" if progress else False)
+    back = _chain(*parts[:2])
+    if back_br[-1].status == "closed":  # a closed curve: one way round is all of it
+        fwd_sys, fwd_br, fwd = [], [back_br[-1]], back[:1]
+    else:
+        up = -back_br[0].tangents[0] * back_br[0].scale
+        _, fwd_sys, fwd_br = parts = _segment_chain(model, p, along, locate, u0, c, up, settings,
+                                                    scale, lower, upper,
+                                                    "Hopf curve (2/2)" if progress else False)
+        fwd = _chain(*parts[:2])
     chain = back[::-1] + fwd[1:]  # the start point once
     U = np.array([u for u, _ in chain])
     owners = [s for _, s in chain]
@@ -219,9 +223,9 @@ def hopf_curve(model, start: HopfPoint, along: str = "V", locate: str = "Fz",
         np.array([h.omega for h in hp]), np.array([h.l1 for h in hp]), [h.criticality for h in hp],
         [h.mode for h in hp], np.array([h.x for h in hp]),
         (back_br[-1].status, fwd_br[-1].status), (back_br[-1].message, fwd_br[-1].message),
-        steps=sum(len(b) - 1 for b in back_br + fwd_br))
+        steps=sum(len(b) - 1 for b in back_br + fwd_br[:len(fwd_sys)]))
     if locate_special:
-        for br, sys in zip(back_br + fwd_br, back_sys + fwd_sys, strict=True):
+        for br, sys in zip(back_br + fwd_br[:len(fwd_sys)], back_sys + fwd_sys, strict=True):
             curve.special += _special_points(model, sys, br, along, locate)
         curve.special.sort(key=lambda s: s.along)
     return curve
