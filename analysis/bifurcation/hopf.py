@@ -159,6 +159,17 @@ class HopfSystem:
         self.n = model.n_states
         self.c = np.asarray(c, dtype=complex)
         self.row_scale = np.ones(3 * self.n + 2)
+        self._lyapunov: dict[bytes, Lyapunov] = {}
+
+    def lyapunov(self, u: np.ndarray) -> Lyapunov:
+        """l1 at a solution u (remembered per point: monitors and results ask for it)."""
+        key = np.asarray(u, dtype=float).tobytes()
+        if key not in self._lyapunov:
+            x, qr, qi, om, p = self.split(u)
+            om = float(om)
+            q = qr + 1j * qi if om >= 0 else qr - 1j * qi  # the conjugate pair: same point
+            self._lyapunov[key] = lyapunov_coefficient(self.model, x, p, abs(om), q)
+        return self._lyapunov[key]
 
     def split(self, u: np.ndarray):
         n = self.n
@@ -225,11 +236,9 @@ def start_guess(model, p: Sequence[float], x: np.ndarray | None = None,
 def make_hopf_point(model, system: HopfSystem, u: np.ndarray, free: str,
                     res: NewtonResult | None = None) -> HopfPoint:
     """A :class:`HopfPoint` (with l1 and mode) from a solution u of the extended system."""
-    x, qr, qi, om, p = system.split(u)
-    om = float(om)
-    if om < 0:  # the conjugate pair was found: same point
-        om, qi = -om, -qi
-    ly = lyapunov_coefficient(model, x, p, om, qr + 1j * qi)
+    x, _, _, om, p = system.split(u)
+    om = abs(float(om))
+    ly = system.lyapunov(u)
     mode = mode_label(ly.q, model.state_names, mode_inertias(model, p))
     return HopfPoint(model.name, free, tuple(model.param_names), p.copy(), np.array(x), om,
                      ly.l1, ly.criticality, mode, ly.q, ly.p,

@@ -37,7 +37,6 @@ from .hopf import (
     HopfPoint,
     HopfSystem,
     classify,
-    lyapunov_coefficient,
     make_hopf_point,
     param_index,
 )
@@ -103,19 +102,23 @@ class HopfCurve:
 
 def _monitors(model, system: HopfSystem):
     n = system.n
+    memo: dict[bytes, np.ndarray] = {}
 
     def l1(u):
-        x, qr, qi, om, p = system.split(u)
-        return lyapunov_coefficient(model, x, p, abs(float(om)), qr + 1j * qi).l1
+        return system.lyapunov(u).l1
 
     def others(u):
-        x, qr, qi, om, p = system.split(u)
-        lam = np.linalg.eigvals(model.jac_x(x, p))
-        k = np.argmin(np.abs(lam - 1j * abs(om)))
-        kc = np.argmin(np.abs(lam + 1j * abs(om)))
-        keep = np.ones(n, bool)
-        keep[[k, kc]] = False
-        return lam[keep]
+        key = u.tobytes()
+        if key not in memo:
+            x, qr, qi, om, p = system.split(u)
+            lam = np.linalg.eigvals(model.jac_x(x, p))
+            k = np.argmin(np.abs(lam - 1j * abs(om)))
+            kc = np.argmin(np.abs(lam + 1j * abs(om)))
+            keep = np.ones(n, bool)
+            keep[[k, kc]] = False
+            memo.clear()  # only the latest point is asked for twice
+            memo[key] = lam[keep]
+        return memo[key]
 
     def double_hopf(u):
         lam = others(u)
@@ -262,8 +265,7 @@ def _special_points(model, system: HopfSystem, br: Branch, along: str, locate: s
 def _degenerate_pair(br: Branch, ev: Event, model, system: HopfSystem) -> bool:
     """True if l1 is zero to round-off at both ends of an l1 sign change."""
     for u in br.points[ev.index:ev.index + 2]:
-        x, qr, qi, om, p = system.split(u)
-        ly = lyapunov_coefficient(model, x, p, abs(float(om)), qr + 1j * qi)
+        ly = system.lyapunov(u)
         if classify(ly.l1, ly.terms_scale) != DEGENERATE:
             return False
     return True
