@@ -79,3 +79,14 @@ def test_bad_settings_raise():
 def test_newton_bordered_square():
     res = newton(circle, circle_jac, np.array([0.9, 0.5]), border=(np.array([1.0, -1.0]), 0.0))
     assert res.converged and np.allclose(res.u, [2 ** -0.5, 2 ** -0.5])
+
+
+def test_sparse_jacobian_gives_the_dense_branch():
+    from scipy.sparse import csr_matrix
+
+    settings = ContinuationSettings(h0=0.1, h_max=0.2, max_steps=40)
+    dense = continue_branch(circle, circle_jac, [1.0, 0.05], settings=settings)
+    sparse = continue_branch(circle, lambda u: csr_matrix(circle_jac(u)), [1.0, 0.05],
+                             settings=settings)
+    assert sparse.status == dense.status and len(sparse) == len(dense)
+    np.testing.assert_allclose(sparse.points, dense.points, rtol=1e-12, atol=1e-12)

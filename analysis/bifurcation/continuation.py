@@ -3,7 +3,9 @@
 Generic: the unknown vector u holds the state-like unknowns *and* the free parameter (one
 more unknown than equations), so the same loop continues equilibria, Hopf points in two
 parameters, or periodic orbits (collocation unknowns + period + parameter). The caller
-gives ``residual(u) -> [N-1]`` and ``jacobian(u) -> [N-1, N]``.
+gives ``residual(u) -> [N-1]`` and ``jacobian(u) -> [N-1, N]``, a dense array or a
+``scipy.sparse`` matrix (kept sparse: bordered systems are solved with ``spsolve``, e.g.
+for collocation unknowns).
 
 Algorithm (Keller's pseudo-arclength, as in AUTO/MatCont):
 
@@ -43,6 +45,46 @@ FAILED = ("step_too_small", "singular", "start_failed")
 
 class ContinuationError(RuntimeError):
     """Bad continuation input (not a failed step: those end the branch with a status)."""
+
+
+def _issparse(J) -> bool:
+    return hasattr(J, "tocsc")  # scipy.sparse matrices and arrays
+
+
+def _as_jacobian(J):
+    """A dense float array, or a scipy.sparse matrix kept sparse (CSR)."""
+    return J.tocsr().astype(float) if _issparse(J) else np.asarray(J, dtype=float)
+
+
+def _finite(J) -> bool:
+    return bool(np.all(np.isfinite(J.data if _issparse(J) else J)))
+
+
+def _scale_columns(J, s: np.ndarray):
+    """J diag(s) (chain rule dr/dw = dr/du diag(s) for u = w * s)."""
+    if _issparse(J):
+        from scipy.sparse import diags
+
+        return (J @ diags(s)).tocsr()
+    return J * s
+
+
+def _bordered_solve(J, row: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve [J; row^T] z = rhs (dense or sparse J); LinAlgError if singular."""
+    if _issparse(J):
+        import warnings
+
+        from scipy.sparse import csr_matrix, vstack
+        from scipy.sparse.linalg import MatrixRankWarning, spsolve
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", MatrixRankWarning)
+            try:
+                z = spsolve(vstack([J, csr_matrix(row[None, :])]).tocsc(), rhs)
+            except MatrixRankWarning:
+                raise np.linalg.LinAlgError("singular bordered matrix") from None
+        return np.asarray(z, dtype=float)
+    return np.linalg.solve(np.vstack([J, row]), rhs)
 
 
 @dataclass
@@ -86,11 +128,16 @@ def newton(residual: Residual, jacobian: Jacobian, u0: np.ndarray, tol: float = 
             return NewtonResult(u, True, it, norm)
         if it == max_iter:
             break
-        J = np.asarray(jacobian(u), dtype=float)
-        if border is not None:
-            J = np.vstack([J, border[0]])
+        J = _as_jacobian(jacobian(u))
         try:
-            du = np.linalg.solve(J, -r)
+            if border is not None:
+                du = _bordered_solve(J, border[0], -r)
+            elif _issparse(J):
+                from scipy.sparse.linalg import spsolve
+
+                du = np.asarray(spsolve(J.tocsc(), -r), dtype=float)
+            else:
+                du = np.linalg.solve(J, -r)
         except np.linalg.LinAlgError:
             return NewtonResult(u, False, it, norm, "singular Jacobian")
         if not np.all(np.isfinite(du)):
@@ -171,16 +218,20 @@ class Branch:
         return len(self.points)
 
 
-def null_tangent(J: np.ndarray, t_ref: np.ndarray | None = None) -> np.ndarray:
-    """Unit null vector of J [N-1, N], oriented along ``t_ref`` (if given)."""
+def null_tangent(J, t_ref: np.ndarray | None = None) -> np.ndarray:
+    """Unit null vector of J [N-1, N] (dense or scipy.sparse), oriented along ``t_ref``.
+
+    From the bordered system [J; t_ref^T] t = [0; 1]; without a usable ``t_ref`` (none, or
+    the bordered matrix is singular) from the SVD of the dense J.
+    """
     if t_ref is not None:
         try:
-            t = np.linalg.solve(np.vstack([J, t_ref]), np.r_[np.zeros(J.shape[0]), 1.0])
+            t = _bordered_solve(J, t_ref, np.r_[np.zeros(J.shape[0]), 1.0])
             if np.all(np.isfinite(t)) and np.linalg.norm(t) > 0:
                 return t / np.linalg.norm(t)
         except np.linalg.LinAlgError:
             pass
-    t = np.linalg.svd(J)[2][-1]
+    t = np.linalg.svd(J.toarray() if _issparse(J) else J)[2][-1]
     if t_ref is not None and t @ t_ref < 0:
         t = -t
     return t
@@ -217,10 +268,10 @@ def continue_branch(residual: Residual, jacobian: Jacobian, u0: Sequence[float],
         return residual(w * s)
 
     def jw(w):
-        return np.asarray(jacobian(w * s), dtype=float) * s  # chain rule: dr/dw = dr/du diag(s)
+        return _scale_columns(_as_jacobian(jacobian(w * s)), s)  # dr/dw = dr/du diag(s)
 
     J0 = jw(u0 / s)
-    if not np.all(np.isfinite(J0)):
+    if not _finite(J0):
         return Branch(u0[None, :], np.zeros((1, N)), np.zeros(1), "start_failed",
                       "Jacobian not finite at the start point", [0],
                       {k: np.array([np.nan]) for k in monitors or {}}, [], s)
@@ -239,7 +290,7 @@ def continue_branch(residual: Residual, jacobian: Jacobian, u0: Sequence[float],
     if direction is not None:
         ref = np.asarray(direction, dtype=float) / s
     J = jw(w)
-    if not np.all(np.isfinite(J)):
+    if not _finite(J):
         return Branch((w * s)[None, :], np.zeros((1, N)), np.zeros(1), "singular",
                       "Jacobian not finite at the start", [start.iterations], {}, [], s)
     t = null_tangent(J)
@@ -276,7 +327,7 @@ def continue_branch(residual: Residual, jacobian: Jacobian, u0: Sequence[float],
                 if edge is not None and np.linalg.norm(edge.u - w) > 1e-12 * (1 + np.linalg.norm(w)):
                     W.append(edge.u)
                     J = jw(edge.u)
-                    T.append(null_tangent(J, t) if np.all(np.isfinite(J)) else t)
+                    T.append(null_tangent(J, t) if _finite(J) else t)
                     arc.append(arc[-1] + float(np.linalg.norm(edge.u - w)))
                     iters.append(edge.iterations)
                     for k in monitors:
@@ -285,7 +336,7 @@ def continue_branch(residual: Residual, jacobian: Jacobian, u0: Sequence[float],
                 break
             reason = stop(u_new) if stop is not None else None
             J = jw(w_new)
-            t_new = null_tangent(J, t) if np.all(np.isfinite(J)) else t
+            t_new = null_tangent(J, t) if _finite(J) else t
             W.append(w_new)
             T.append(t_new)
             arc.append(arc[-1] + float(np.linalg.norm(w_new - w)))
@@ -365,7 +416,7 @@ def locate_event(residual: Residual, jacobian: Jacobian, branch: Branch, event: 
         return residual(w * s)
 
     def jw(w):
-        return np.asarray(jacobian(w * s), dtype=float) * s
+        return _scale_columns(_as_jacobian(jacobian(w * s)), s)
 
     guess = {0.0: w0, L: branch.points[i + 1] / s}
 
