@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import re
 import signal
 import sys
@@ -64,10 +65,41 @@ def output_folder(path: str, option: str = "--out") -> Path:
     return out
 
 
+#: the exit codes of every command (README "Exit codes")
+EXIT_CODES = """exit codes:
+  0    success (a run that diverged or hit a state limit is a result, not a failure)
+  1    failed runs or map points (no static equilibrium, integrator stopped inside the limits)
+  2    usage or input error (bad option, parameter out of range, unreadable file, build error)
+  130  interrupted by Ctrl-C (SIGINT), 143 by SIGTERM; a map keeps its finished points and
+       running the same command again resumes"""
+
+#: --model help text shared by every model command
+MODEL_HELP = ("built-in model name (see `nlgshimmy models`) or the path of a model file whose "
+              "build() returns a SymbolicModel, e.g. examples/my_gear.py")
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Shows each option's default (unless it is unset/off or the help already says it) and
+    keeps the epilog's line breaks."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if action.default in (None, False, [], argparse.SUPPRESS) or "default" in text:
+            return text
+        return super()._get_help_string(action)
+
+
+def add_parser(sub, name: str, epilog: str = EXIT_CODES, **kwargs) -> argparse.ArgumentParser:
+    """A subcommand parser with the shared help formatter and the exit codes as epilog (or a
+    command's own, more detailed ``epilog``)."""
+    return sub.add_parser(name, formatter_class=HelpFormatter, epilog=epilog, **kwargs)
+
+
 def add_param_args(parser: argparse.ArgumentParser) -> None:
     """The parameter options every model command takes."""
     parser.add_argument("--params", metavar="FILE.toml", default=None,
-                        help="parameter set: a built-in name (e.g. seed-table1) or a TOML file")
+                        help="parameter set: a built-in name (e.g. seed-table1) or a TOML file "
+                             "(default: the model's baseline set, Table 1)")
     parser.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
                         dest="assignments", help="override one parameter (repeatable), SI units")
 
@@ -120,6 +152,8 @@ def _cmd_regenerate(args: argparse.Namespace) -> int:
                   f" {entry.c_bytes / 1024:.0f} kB of C)")
         else:
             print(f"{name}: up to date ({entry.hash[:12]}, checked in {dt * 1e3:.0f} ms)")
+        if name != entry.model:  # a model file: its library lives under <root>/user/
+            print(f"  model {entry.model}, library {entry.library}")
     print(f"generated folder: {root}")
     return 0
 
@@ -129,28 +163,87 @@ def _cmd_models(args: argparse.Namespace) -> int:
 
     from .model import model_names
 
-    for name in model_names():
+    for name in [*model_names(), *args.model_file]:
         m = nlgshimmy.load(name)
         e = m.entry
-        print(f"{name} ({e.family}, hash {m.hash[:12]}): {m.n_states} states "
+        where = f" from {name}" if name not in model_names() else ""
+        print(f"{m.name}{where} ({e.family}, hash {m.hash[:12]}): {m.n_states} states "
               f"[{', '.join(m.state_names)}], {m.n_params} parameters, outputs "
               f"[{', '.join(m.output_names)}]")
     return 0
 
 
+def _cmd_params(args: argparse.Namespace) -> int:
+    from .model.parameters import PARAMETER_COLUMNS, parameter_rows
+
+    names = None
+    if args.model:
+        import nlgshimmy
+
+        model = nlgshimmy.load(args.model)
+        pset, _ = params_from_args(args, model)
+        names, title = model.param_names, f"{model.name} ({model.family} family), set {pset.name}"
+    else:
+        pset = load_parameter_set(args.params or "seed-table1")
+        overrides = parse_assignments(args.assignments)
+        pset = pset.with_values(**overrides) if overrides else pset
+        title = f"set {pset.name} ({pset.family} family)"
+    rows = parameter_rows(pset, names)
+    print(format_table(rows, PARAMETER_COLUMNS, args.format, title=title))
+    return 0
+
+
+def format_table(rows: list[dict[str, str]], columns: Sequence[str], fmt: str, title: str = "") -> str:
+    """``rows`` as CSV, a Markdown table or aligned text (``fmt``: csv, md, text)."""
+    if fmt == "csv":
+        import csv
+        import io
+
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=list(columns), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+        return buf.getvalue().rstrip("\n")
+    if fmt == "md":
+        lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+        lines += ["| " + " | ".join(r[c].replace("|", "\\|") for c in columns) + " |" for r in rows]
+        return "\n".join(([f"{title}", ""] if title else []) + lines)
+    widths = {c: max(len(c), *(len(r[c]) for r in rows)) for c in columns}
+    lines = ["  ".join(c.ljust(widths[c]) for c in columns).rstrip()]
+    lines += ["  ".join(r[c].ljust(widths[c]) for c in columns).rstrip() for r in rows]
+    return "\n".join(([title] if title else []) + lines)
+
+
 def register(sub) -> None:
-    p = sub.add_parser("regenerate", help="derive, generate and compile models that are out of date")
+    p = add_parser(sub, "regenerate", help="derive, generate and compile models that are out of date")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--model", action="append", help="model name (repeatable)")
+    g.add_argument("--model", action="append", help="model name or model file (repeatable)")
     g.add_argument("--all", action="store_true", help="every registered model (default)")
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
     p.set_defaults(func=_cmd_regenerate)
-    p = sub.add_parser("models", help="build if needed and summarize every model")
+    p = add_parser(sub, "models", help="build if needed and summarize every model")
+    p.add_argument("--model-file", action="append", default=[], metavar="FILE.py",
+                   help="also list the model of this file (repeatable)")
     p.set_defaults(func=_cmd_models)
+    p = add_parser(sub, "params", help="list parameters: name, value, unit, valid range, meaning",
+                   description="List the parameters of a set (default seed-table1), or those a "
+                   "model uses (--model), with their values after --params/--set, SI units, valid "
+                   "ranges and meanings.")
+    p.add_argument("--model", default=None, help="only this model's parameters, in its order; "
+                   + MODEL_HELP)
+    p.add_argument("--format", choices=("text", "md", "csv"), default="text", help="table format")
+    add_param_args(p)
+    p.set_defaults(func=_cmd_params)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = Parser(prog="nlgshimmy", description=__doc__.splitlines()[0])
+    from . import __version__
+
+    parser = Parser(prog="nlgshimmy", description="Nose-landing-gear shimmy prediction "
+                    "(Rahmani & Behdinan): stability boundaries, sensitivities, nonlinear maps and "
+                    "the paper's figures. `nlgshimmy COMMAND --help` lists a command's options with "
+                    "their defaults.", formatter_class=HelpFormatter, epilog=EXIT_CODES)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     for mod in COMMAND_MODULES:
         importlib.import_module(mod).register(sub)
@@ -168,6 +261,17 @@ def _raise_terminated(signum, frame) -> None:
 def interrupt_exit_code(exc: BaseException) -> int:
     """128 + the signal number: 143 for SIGTERM, 130 for Ctrl-C (SIGINT)."""
     return 128 + (signal.SIGTERM if isinstance(exc, Terminated) else signal.SIGINT)
+
+
+def _show_build_messages() -> None:
+    """What is being derived / compiled goes to stderr (``nlgshimmy`` logger, INFO)."""
+    log = logging.getLogger("nlgshimmy")
+    if not log.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("%(message)s"))
+        log.addHandler(handler)
+        log.setLevel(logging.INFO)
+        log.propagate = False
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -188,10 +292,13 @@ def _run(args: argparse.Namespace) -> int:
     from .analysis.compiled import LibraryError
     from .analysis.linear.equilibrium import EquilibriumError
     from .codegen.build import BuildError
+    from .model.user_file import ModelFileError
 
+    _show_build_messages()
     try:
         return int(args.func(args) or 0)
-    except (ParameterError, UsageError, BuildError, LibraryError, EquilibriumError, KeyError) as exc:
+    except (ParameterError, UsageError, BuildError, LibraryError, EquilibriumError, ModelFileError,
+            KeyError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"nlgshimmy {args.command}: error: {msg}", file=sys.stderr)
         return 2

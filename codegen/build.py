@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import shutil
 import subprocess
@@ -33,6 +34,7 @@ PACKAGE_DIR = Path(__file__).resolve().parent.parent
 ENV_DIR = "NLGSHIMMY_GENERATED_DIR"
 CFLAGS = ("-O2", "-fPIC", "-shared")
 MANIFEST = "manifest.json"
+log = logging.getLogger("nlgshimmy")
 
 
 class BuildError(RuntimeError):
@@ -202,15 +204,22 @@ def is_up_to_date(name: str, root: Path | None = None) -> bool:
 def ensure_built(model, force: bool = False, root: Path | None = None) -> ManifestEntry:
     """Return the manifest entry of an up-to-date library, building it if needed.
 
-    ``model`` is a registered name (fast no-op path by source fingerprint) or a
-    :class:`SymbolicModel` (a variant: its content hash decides).
+    ``model`` is a registered name (fast no-op path by source fingerprint), the path of a
+    model file (``*.py`` whose ``build()`` returns a SymbolicModel; fast no-op path by the
+    file's bytes and the package sources, see :func:`model_file_root`) or a
+    :class:`SymbolicModel` (a variant: its content hash decides). What is being built is
+    logged to the ``nlgshimmy`` logger at INFO level (the command line shows it on stderr).
     """
     root = Path(root) if root is not None else generated_root()
     if isinstance(model, str):
         from ..model import REGISTRY
+        from ..model.user_file import is_model_file
 
+        if is_model_file(model):
+            return _ensure_model_file(model, force, root)
         if model not in REGISTRY:
-            raise KeyError(f"unknown model {model!r}; known models: {list(REGISTRY)}")
+            raise KeyError(f"unknown model {model!r}; known models: {list(REGISTRY)} "
+                           f"(or the path of a model file, e.g. examples/my_gear.py)")
         fp = source_fingerprint()
         entry = read_manifest(model, root)
         if not force and _up_to_date(entry, fp, None):
@@ -218,12 +227,42 @@ def ensure_built(model, force: bool = False, root: Path | None = None) -> Manife
             return entry
         from ..model import get_model
 
+        log.info("%s: library missing or sources changed; deriving the equations (sympy) ...", model)
         t0 = time.perf_counter()
         sym = get_model(model)
         derive_s = time.perf_counter() - t0
     else:
         sym, fp, derive_s = model, "", 0.0
-        entry = read_manifest(sym.name, root)
+    return _ensure_symbolic(sym, fp, derive_s, force, root)
+
+
+def model_file_root(path: Path, root: Path) -> Path:
+    """Where the library of a model file goes: ``<root>/user/<stem>-<hash of its path>/``, so
+    that files of the same model name in different folders never share a manifest and no
+    file can replace a built-in model's library."""
+    return root / "user" / f"{path.stem}-{hashlib.sha256(str(path).encode()).hexdigest()[:10]}"
+
+
+def _ensure_model_file(name: str, force: bool, root: Path) -> ManifestEntry:
+    from ..model.user_file import file_digest, load_model_file, model_file_path
+
+    path = model_file_path(name)
+    folder = model_file_root(path, root)
+    fp = hashlib.sha256(f"{file_digest(path)};{source_fingerprint()}".encode()).hexdigest()
+    if not force:  # no-op fast path: same file bytes and package sources -> no import of the file
+        for manifest in sorted(folder.glob(f"*/{MANIFEST}")):
+            entry = read_manifest(manifest.parent.name, folder)
+            if _up_to_date(entry, fp, None):
+                entry.action = "up-to-date"
+                return entry
+    log.info("%s: loading the model file and deriving its equations (sympy) ...", path)
+    t0 = time.perf_counter()
+    sym = load_model_file(path)
+    return _ensure_symbolic(sym, fp, time.perf_counter() - t0, force, folder)
+
+
+def _ensure_symbolic(sym, fp: str, derive_s: float, force: bool, root: Path) -> ManifestEntry:
+    entry = read_manifest(sym.name, root)
     h = content_hash(sym)
     try:
         if not force and _up_to_date(entry, None, h):
@@ -232,6 +271,9 @@ def ensure_built(model, force: bool = False, root: Path | None = None) -> Manife
                 entry.write(root / sym.name / MANIFEST)
             entry.action = "up-to-date"
             return entry
+        log.info("%s: equations changed or library missing; generating C with CasADi and compiling "
+                 "it with gcc (seconds for 5th-order models, up to ~10 s for the 9th-order ones) ...",
+                 sym.name)
         entry = _build(sym, h, fp, root, derive_s)
     except OSError as exc:  # a read-only folder, a file where the folder should be, a full disk
         where = f"${ENV_DIR}" if os.environ.get(ENV_DIR) else "the generated folder"
@@ -239,6 +281,7 @@ def ensure_built(model, force: bool = False, root: Path | None = None) -> Manife
                          f"({exc.strerror or type(exc).__name__}: {exc.filename or root}); set {ENV_DIR} "
                          f"to a writable folder") from None
     entry.action = "built"
+    log.info("%s: built %s (%.0f kB of C)", sym.name, Path(entry.library).name, entry.c_bytes / 1024)
     return entry
 
 

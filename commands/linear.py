@@ -20,7 +20,15 @@ import time
 from pathlib import Path
 
 from ..analysis.linear.boundary import DEFAULT_BRACKETS, DEFAULT_RTOL, FZ_MAX, NEUTRAL_TOL
-from ..cli import UsageError, add_param_args, output_folder, params_from_args, parse_range
+from ..cli import (
+    MODEL_HELP,
+    UsageError,
+    add_param_args,
+    add_parser,
+    output_folder,
+    params_from_args,
+    parse_range,
+)
 from ..model.parameters import parse_assignments
 
 
@@ -48,22 +56,22 @@ def parse_interval(text: str, name: str) -> tuple[float, float]:
 
 
 def _add_sweep_args(p: argparse.ArgumentParser, model_required: bool = True) -> None:
-    p.add_argument("--model", required=model_required, default="linear5",
-                   help="model name (see `nlgshimmy models`)")
-    p.add_argument("--along", default="V", metavar="P1", help="swept parameter (default V)")
+    p.add_argument("--model", required=model_required, default=None if model_required else "linear5",
+                   help=MODEL_HELP)
+    p.add_argument("--along", default="V", metavar="P1", help="swept parameter")
     p.add_argument("--locate", default="Fz", metavar="P2",
-                   help="parameter whose critical value is located (default Fz)")
+                   help="parameter whose critical value is located")
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--values", help="comma-separated values of P1 [SI]")
     g.add_argument("--range", dest="range_", metavar="a:b:n", help="n values of P1 from a to b")
     p.add_argument("--locate-range", metavar="lo:hi", default=None,
                    help=f"bracket interval of P2 [SI] (default for Fz: 0:{FZ_MAX:g})")
     p.add_argument("--brackets", type=int, default=DEFAULT_BRACKETS,
-                   help=f"points of the coarse bracket grid over P2 (default {DEFAULT_BRACKETS})")
+                   help="points of the coarse bracket grid over P2")
     p.add_argument("--rtol", type=float, default=DEFAULT_RTOL,
-                   help=f"relative tolerance of the located value (default {DEFAULT_RTOL:g})")
+                   help="relative tolerance of the located value")
     p.add_argument("--neutral-tol", type=float, default=NEUTRAL_TOL, metavar="RE",
-                   help=f"real parts below this count as neutral [1/s] (default {NEUTRAL_TOL:g})")
+                   help="real parts below this count as neutral [1/s]")
     add_param_args(p)
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
 
@@ -175,12 +183,12 @@ def _cmd_charts(args: argparse.Namespace) -> int:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("boundary", help="linear stability boundary: critical P2 along P1 (default Fz vs V)")
+    p = add_parser(sub, "boundary", help="linear stability boundary: critical P2 along P1 (default Fz vs V)")
     _add_sweep_args(p)
     p.add_argument("--heatmap", type=int, default=0, metavar="N",
                    help="also write grid.csv and heatmap.png with N points of P2 (default off)")
     p.set_defaults(func=_cmd_boundary)
-    p = sub.add_parser("sensitivity", help="Jacobian-based sensitivity of the boundary to every parameter")
+    p = add_parser(sub, "sensitivity", help="Jacobian-based sensitivity of the boundary to every parameter")
     _add_sweep_args(p)
     p.add_argument("--params-of-interest", default=None, metavar="a,b,...",
                    help="parameters to rank (default: all but P1 and P2, which are operating "
@@ -189,9 +197,9 @@ def register(sub) -> None:
                    help="rank at this P1 value, computed there (added to the sweep if it is not in "
                         "it); default: the mean over the sweep")
     p.set_defaults(func=_cmd_sensitivity)
-    p = sub.add_parser("charts", help="the seed's Case-1 charts (Figs. 8-10, heat map) as PNGs")
+    p = add_parser(sub, "charts", help="the seed's Case-1 charts (Figs. 8-10, heat map) as PNGs")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--model", default="linear5", help="model name (default linear5)")
+    p.add_argument("--model", default="linear5", help=MODEL_HELP)
     p.add_argument("--quick", action="store_true", help="coarser sweeps (seconds instead of tens)")
     add_param_args(p)
     p.set_defaults(func=_cmd_charts)

@@ -10,8 +10,10 @@ from dataclasses import asdict
 from pathlib import Path
 
 from ..cli import (
+    MODEL_HELP,
     UsageError,
     add_param_args,
+    add_parser,
     interrupt_exit_code,
     output_folder,
     params_from_args,
@@ -37,8 +39,8 @@ MAP_EPILOG = """exit status:
 
 
 def _add_sim_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--t-end", type=float, default=30.0, help="simulated time [s] (default 30)")
-    p.add_argument("--psi0", type=float, default=0.02, help="initial torsion psi(0) [rad] (default 0.02)")
+    p.add_argument("--t-end", type=float, default=30.0, help="simulated time [s]")
+    p.add_argument("--psi0", type=float, default=0.02, help="initial torsion psi(0) [rad]")
     p.add_argument("--window", type=float, default=None,
                    help=f"final window for the metrics [s], 0 < window < t_end (default {DEFAULT_WINDOW:g}, "
                         f"or t_end/3 if --t-end <= {DEFAULT_WINDOW:g})")
@@ -46,9 +48,9 @@ def _add_sim_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rtol", type=float, default=1e-6, help="CVODES relative tolerance")
     p.add_argument("--atol", type=float, default=1e-8, help="CVODES absolute tolerance")
     p.add_argument("--stable-amplitude", type=float, default=1e-3,
-                   help="psi and delta amplitudes below this are 'stable' [rad] (default 1e-3)")
+                   help="psi and delta amplitudes below this are 'stable' [rad]")
     p.add_argument("--dominance-ratio", type=float, default=1.0,
-                   help="psi_amp >= ratio * delta_amp is 'rotational-dominant' (default 1)")
+                   help="psi_amp >= ratio * delta_amp is 'rotational-dominant'")
     p.add_argument("--growth-tol", type=float, default=0.01,
                    help="a small response growing faster than this is 'growing', not stable [1/s]")
 
@@ -251,11 +253,10 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("simulate", help="one nonlinear time simulation (paper protocol) with metrics",
-                       description="One nonlinear time simulation with metrics. Exit status 0 when the "
-                       "run has a result (status ok, diverged or state-limit), 1 when it failed (no "
-                       "static equilibrium, or CVODES stopped inside the limits), 2 on bad input.")
-    p.add_argument("--model", required=True, help="model name, e.g. nonlinear5, coulomb9")
+    p = add_parser(sub, "simulate", help="one nonlinear time simulation (paper protocol) with metrics",
+                       description="One nonlinear time simulation with metrics (time history, "
+                       "metrics.json, history.png).")
+    p.add_argument("--model", required=True, help=MODEL_HELP)
     p.add_argument("--velocity", type=float, required=True, help="forward velocity V [m/s]")
     p.add_argument("--fz", type=float, required=True, help="vertical force Fz [N]")
     p.add_argument("--format", choices=("csv", "nc"), default="csv", help="time-history file format")
@@ -268,13 +269,12 @@ def register(sub) -> None:
     _add_sim_args(p)
     p.set_defaults(func=_cmd_simulate)
 
-    p = sub.add_parser("map", help="nonlinear shimmy map over (V, Fz), resumable, parallel",
-                       description="Nonlinear shimmy map over (V, Fz): resumable, parallel.",
-                       epilog=MAP_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--model", required=True, help="model name, e.g. nonlinear5, coulomb9")
+    p = add_parser(sub, "map", help="nonlinear shimmy map over (V, Fz), resumable, parallel",
+                   description="Nonlinear shimmy map over (V, Fz): resumable, parallel.", epilog=MAP_EPILOG)
+    p.add_argument("--model", required=True, help=MODEL_HELP)
     p.add_argument("--v-range", required=True, metavar="A:B:N", help="forward velocities [m/s]")
     p.add_argument("--fz-range", required=True, metavar="A:B:N", help="vertical forces [N]")
-    p.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
+    p.add_argument("--workers", type=int, default=2, help="local worker processes")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="run on a dask.distributed scheduler, e.g. tcp://host:8786")
     p.add_argument("--dask", action="store_true", help="run on a local dask cluster of --workers")
@@ -287,10 +287,10 @@ def register(sub) -> None:
     _add_sim_args(p)
     p.set_defaults(func=_cmd_map)
 
-    p = sub.add_parser("reproduce", help="every figure of the paper this project can make, with index.md")
+    p = add_parser(sub, "reproduce", help="every figure of the paper this project can make, with index.md")
     p.add_argument("--quick", action="store_true", help="coarse grids (a few minutes on 2 cores)")
     p.add_argument("--out", required=True, help="output folder (maps are resumable)")
-    p.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
+    p.add_argument("--workers", type=int, default=2, help="local worker processes")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None, help="dask.distributed scheduler")
     p.add_argument("--points", default=None, metavar="A=V:FZ,...",
                    help="points for the time histories instead of the automatic A, B, C")

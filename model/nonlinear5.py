@@ -29,9 +29,10 @@ STATE_INFO = (
 NAMES = {"psi": ("psi", "psi_dot"), "delta": ("delta", "delta_dot")}
 
 
-def tyre_loads(kin: gear.GearKinematics, lam, psi_dot, p, Fz_normal):
-    """Contact force and ground-normal moment of the stretched-string tyre."""
-    F_lat = tyre.restoring_force(lam, p["L"], Fz_normal, p["k_lambda"])
+def tyre_loads(kin: gear.GearKinematics, lam, psi_dot, p, Fz_normal, restoring_force=None):
+    """Contact force and ground-normal moment of the stretched-string tyre; ``restoring_force``
+    (lam, L, Fz, k_lambda) -> F [N] replaces eq. (6) (:func:`tyre.restoring_force`) if given."""
+    F_lat = (restoring_force or tyre.restoring_force)(lam, p["L"], Fz_normal, p["k_lambda"])
     M_a = tyre.aligning_moment(lam, p["L"], Fz_normal, p["k_alpha"], p["alpha_m"])
     M_d = tyre.tread_damping(psi_dot, p["V"], p["c_lambda"])
     force = F_lat * kin.lateral + Fz_normal * kin.N.z
@@ -45,7 +46,9 @@ def tyre_rate(kin: gear.GearKinematics, lam, p):
             - kin.leading_velocity().dot(kin.lateral))
 
 
-def build() -> SymbolicModel:
+def build(name: str = "nonlinear5", description: str = "", restoring_force=None) -> SymbolicModel:
+    """The Case 2 model; ``name``, ``description`` and ``restoring_force`` (a replacement of
+    eq. 6, see :func:`tyre_loads`) make a variant, e.g. ``examples/my_gear.py``."""
     p = param_symbols(PARAMS)
     psi, delta = dynamicsymbols("psi delta")
     lam = sp.Symbol("lambda", real=True)
@@ -53,7 +56,7 @@ def build() -> SymbolicModel:
     e_eff = gear.effective_caster(p["e"], p["R"], p["phi"])
     kin = gear.gear_kinematics(psi, delta, p["phi"], p["lg0"], e_eff, p["h"])
     psi_dot = sp.diff(psi, dynamicsymbols._t)
-    force, moment = tyre_loads(kin, lam, psi_dot, p, p["Fz"])
+    force, moment = tyre_loads(kin, lam, psi_dot, p, p["Fz"], restoring_force)
     Q = gear.generalized_forces(kin, coords, force, moment)
     lam_rate = tyre_rate(kin, lam, p)
     (Q_psi, Q_delta, lam_rate), pairs = gear.to_plain([*Q, lam_rate], coords, NAMES)
@@ -65,8 +68,9 @@ def build() -> SymbolicModel:
         pairs, T, Vpot, Dis, [Q_psi, Q_delta], first_order=[(lam, lam_rate)]
     )
     return SymbolicModel(
-        name="nonlinear5",
-        description="5th-order nonlinear NLG (seed Case 2): torsion, lateral, stretched-string tyre",
+        name=name,
+        description=description or "5th-order nonlinear NLG (seed Case 2): torsion, lateral, "
+                                   "stretched-string tyre",
         family="nlg",
         states=states,
         state_info=STATE_INFO,

@@ -315,3 +315,21 @@ def parse_assignments(items: Iterable[str]) -> dict[str, float]:
         except ValueError:
             raise ParameterError(f"--set {name}: {value!r} is not a number") from None
     return out
+
+
+#: columns of :func:`parameter_rows` (the ``nlgshimmy params`` table)
+PARAMETER_COLUMNS = ("name", "value", "unit", "valid range", "meaning")
+
+
+def parameter_rows(pset: ParameterSet, names: Iterable[str] | None = None) -> list[dict[str, str]]:
+    """One row per parameter of ``pset`` (or of ``names``, e.g. a model's parameters, in that
+    order): name, value (SI, ``repr`` precision), unit, valid range and meaning."""
+    rows = []
+    for name in (list(names) if names is not None else list(pset.values)):
+        spec = pset.specs[name] if name in pset.specs else None
+        if spec is None:
+            raise ParameterError(f"parameter {name!r} is not in family {pset.family!r}")
+        rows.append({"name": name, "value": f"{pset[name]:.10g}", "unit": spec.unit,
+                     "valid range": spec.range_text().removesuffix(spec.unit).strip(),
+                     "meaning": spec.description})
+    return rows

@@ -63,10 +63,16 @@ class SymbolicModel:
         if unknown:
             raise ParameterError(f"{self.name}: parameters {unknown} not in family {self.family}")
         allowed = set(self.states) | set(self.params)
-        for label, expr in (("mass", self.mass), ("forcing", self.forcing)):
+        checked = [("mass", self.mass), ("forcing", self.forcing)]
+        checked += [(f"output {k!r}", sp.sympify(v)) for k, v in self.outputs.items()]
+        if self.equilibrium_guess is not None:
+            checked.append(("equilibrium_guess", self.equilibrium_guess))
+        for label, expr in checked:
             stray = expr.free_symbols - allowed
             if stray:
-                raise ValueError(f"{self.name}: {label} has undeclared symbols {sorted(map(str, stray))}")
+                raise ValueError(f"{self.name}: {label} has undeclared symbols {sorted(map(str, stray))} "
+                                 f"(declared: the states {[str(s) for s in self.states]} and the "
+                                 f"parameters in `params`)")
         if self.equilibrium_guess is None:
             object.__setattr__(self, "equilibrium_guess", sp.zeros(n, 1))
 
