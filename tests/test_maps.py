@@ -79,7 +79,7 @@ def test_map_metadata_and_regions(reference, compiled):
     m = compiled("nonlinear5")
     assert ds.attrs["model"] == "nonlinear5" and ds.attrs["model_hash"] == m.hash
     assert 'name = "seed-table1"' in ds.attrs["parameter_set"]
-    assert set(json.loads(ds.attrs["versions"])) >= {"numpy", "scipy", "casadi", "xarray"}
+    assert {"version_numpy", "version_scipy", "version_casadi", "version_xarray"} <= set(ds.attrs)
     assert ds["psi_amp"].dims == ("V", "Fz") and ds["psi_amp"].attrs["units"] == "rad"
     assert ds["classification"].attrs["flag_meanings"].split()[0] == "stable"
     smap = ShimmyMap(ds)

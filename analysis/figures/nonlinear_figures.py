@@ -10,7 +10,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -77,27 +76,50 @@ def _grid(shimmy_map, var: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return ds["V"].values, ds["Fz"].values, ds[var].values
 
 
+#: colour map of the amplitude figures: perceptually uniform, readable in grey scale
+AMPLITUDE_CMAP = "viridis"
+
+
 def plot_amplitude_surfaces(shimmy_map, path: str | Path | None = None):
-    """Fig 11: top views (top row) and 3-D surfaces (bottom row) of psi and delta amplitude."""
+    """Fig 11: top views (top row) and 3-D surfaces (bottom row) of psi and delta amplitude.
+
+    Each amplitude's top view and surface share one colour map (:data:`AMPLITUDE_CMAP`) and one
+    norm, so a colour means the same amplitude in both (the colour bar holds for both)."""
+    from matplotlib.colors import Normalize
+
     plt = _pyplot()
     fig = plt.figure(figsize=(11, 8.5))
     for col, (var, title) in enumerate((("psi_amp", "rotational amplitude psi [rad]"),
                                         ("delta_amp", "lateral amplitude delta [rad]"))):
         V, F, A = _grid(shimmy_map, var)
         Z = np.ma.masked_invalid(A.T)  # diverged / failed points are left blank
+        finite = A[np.isfinite(A)]
+        norm = Normalize(*(float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0))
         ax = fig.add_subplot(2, 2, 1 + col)
-        mesh = ax.pcolormesh(V, F / 1e3, Z, shading="auto", cmap="jet")
-        fig.colorbar(mesh, ax=ax, label=title.split(" ")[-1])
+        mesh = ax.pcolormesh(V, F / 1e3, Z, shading="auto", cmap=AMPLITUDE_CMAP, norm=norm)
         ax.set(xlabel="V [m/s]", ylabel="Fz [kN]", title=f"{title}: top view")
         ax3 = fig.add_subplot(2, 2, 3 + col, projection="3d")
         VV, FF = np.meshgrid(V, F / 1e3)
-        ax3.plot_surface(VV, FF, np.where(np.isfinite(A.T), A.T, np.nan), cmap="jet", linewidth=0)
+        ax3.plot_surface(VV, FF, np.where(np.isfinite(A.T), A.T, np.nan), cmap=AMPLITUDE_CMAP, norm=norm,
+                         linewidth=0)
         ax3.set(xlabel="V [m/s]", ylabel="Fz [kN]", zlabel=title.split(" ")[-1])
-        ax3.set_title(f"{title}: 3-D", fontsize=9)
-    sim = json.loads(shimmy_map.dataset.attrs.get("simulation_options", "{}"))
+        ax3.set_title(f"{title}: 3-D (same colours)", fontsize=9)
+        fig.colorbar(mesh, ax=[ax, ax3], label=f"{var} {title.split(' ')[-1]}", shrink=0.8)
+    sim = simulation_attrs(shimmy_map.dataset)
     fig.suptitle(f"Fig. 11 style: shimmy amplitudes, {shimmy_map.model} "
                  f"({sim.get('t_end', '?')} s, psi0 = {sim.get('psi0', '?')} rad)")
-    return _finish(fig, path)
+    if path is not None:  # the shared colour bars need the figure's own layout, not tight_layout
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+    return fig
+
+
+def simulation_attrs(dataset) -> dict:
+    """The simulation options of a map file: the flat ``sim_*`` attributes, or the JSON
+    ``simulation_options`` attribute of files written before them."""
+    from ..nonlinear.file_attrs import options_from_attrs
+
+    return options_from_attrs(dataset.attrs, "sim")
 
 
 def region_mask(shimmy_map, region: str) -> np.ndarray:
@@ -115,12 +137,22 @@ def region_mask(shimmy_map, region: str) -> np.ndarray:
     return (lab == region).astype(float)
 
 
-def _draw_boundary(ax, shimmy_map, region: str, color, style: str, label: str) -> None:
+def _draw_boundary(ax, shimmy_map, region: str, color, style, label: str, lw: float = 1.6,
+                   zorder: float = 2.0) -> None:
+    """The boundary of ``region`` (0.5 level of its mask) with that side shaded in ``color``."""
     V, F, _ = _grid(shimmy_map, "psi_amp")
     mask = region_mask(shimmy_map, region)
-    if 0 < mask.sum() < mask.size and V.size > 1 and F.size > 1:
-        ax.contour(V, F / 1e3, mask.T, levels=[0.5], colors=[color], linestyles=style, linewidths=1.6)
-    ax.plot([], [], color=color, ls=style, label=label)  # legend entry even if no contour
+    if 0 < mask.sum() and V.size > 1 and F.size > 1:
+        ax.contourf(V, F / 1e3, mask.T, levels=[0.5, 1.5], colors=[color], alpha=0.10, zorder=zorder - 1)
+        if mask.sum() < mask.size:
+            ax.contour(V, F / 1e3, mask.T, levels=[0.5], colors=[color], linestyles=[style], linewidths=lw,
+                       zorder=zorder)
+    ax.plot([], [], color=color, ls=style, lw=lw, label=label)  # legend entry even if no contour
+
+
+#: Fig 15 (split): one line style and width per map; the first (Case 4) is widest and drawn
+#: first, so where the sub-cases coincide with it, it shows as a wide band under their lines
+_SPLIT_STYLES = (("solid", 3.6), ((0, (5, 2)), 2.0), ("dashdot", 1.6), ((0, (1, 1.2)), 1.8))
 
 
 def plot_region_boundaries(maps: dict, path: str | Path | None = None, linear=None, points=None,
@@ -130,26 +162,36 @@ def plot_region_boundaries(maps: dict, path: str | Path | None = None, linear=No
     ``maps``: label -> ShimmyMap; ``linear``: (V [m/s], Fz_crit [N]) of the linear boundary, or
     a dict label -> (V, Fz_crit) for several linear boundaries, or None; ``points``: name ->
     (V, Fz) marked on the plot (e.g. A, B, C).
-    Solid: stable-region boundary (no-shimmy line: classes stable and decaying, see
-    :func:`region_mask`); dashed: rotational-dominant region.
+    split=False: solid line, stable-region boundary (no-shimmy line: classes stable and
+    decaying, see :func:`region_mask`); dashed, rotational-dominant region. split=True: stable
+    regions (top) and rotational-dominant regions (bottom), one line style per map. The side
+    of each boundary inside its region is shaded in the map's colour; boundaries are at grid
+    resolution (the 0.5 level of a 0/1 mask between grid points). Legends sit outside the axes.
     """
     plt = _pyplot()
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     n = 2 if split else 1
-    fig, axes = plt.subplots(n, 1, figsize=(7, 4.6 * n), squeeze=False)
+    fig, axes = plt.subplots(n, 1, figsize=(9.6, 4.6 * n), squeeze=False)
     axes = axes[:, 0]
     for k, (label, smap) in enumerate(maps.items()):
         c = colors[(k + 1) % len(colors)]
-        _draw_boundary(axes[0], smap, "stable", c, "solid", f"{label}: stable region")
-        _draw_boundary(axes[-1], smap, "rotational-dominant", c, "dashed", f"{label}: rotational-dominant")
+        if split:
+            style, lw = _SPLIT_STYLES[k % len(_SPLIT_STYLES)]
+            for ax, region, what in ((axes[0], "stable", "stable region"),
+                                     (axes[1], "rotational-dominant", "rotational-dominant")):
+                _draw_boundary(ax, smap, region, c, style, f"{label}: {what}", lw=lw, zorder=2 + k)
+        else:
+            _draw_boundary(axes[0], smap, "stable", c, "solid", f"{label}: stable region")
+            _draw_boundary(axes[0], smap, "rotational-dominant", c, "dashed",
+                           f"{label}: rotational-dominant")
     if linear is not None and not isinstance(linear, dict):
         linear = {"linear model (Case 1)": linear}
     for k, (label, (v_lin, f_lin)) in enumerate((linear or {}).items()):
         axes[0].plot(v_lin, np.asarray(f_lin) / 1e3, color=colors[0], ls=("dotted", "dashdot")[k % 2],
-                     lw=2, label=label)
+                     lw=2, label=f"{label}: stable below", zorder=8)
     for name, pt in (points or {}).items():
         if pt is not None:
-            for ax in axes:  # drawn above the legend: a point is never hidden behind it
+            for ax in axes:
                 ax.plot(pt[0], pt[1] / 1e3, "ko", ms=5, zorder=10)
                 ax.annotate(name, (pt[0], pt[1] / 1e3), xytext=(4, 4), textcoords="offset points",
                             zorder=10, fontweight="bold")
@@ -158,10 +200,14 @@ def plot_region_boundaries(maps: dict, path: str | Path | None = None, linear=No
     for ax in axes:
         ax.set(xlabel="V [m/s]", ylabel="Fz [kN]", xlim=(V[0], V[-1]), ylim=(F[0] / 1e3, F[-1] / 1e3))
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="best", framealpha=0.7)
+        handles, labels = ax.get_legend_handles_labels()
+        handles.append(plt.Rectangle((0, 0), 1, 1, color="0.5", alpha=0.25))
+        labels.append("shaded: inside the region\n(grid resolution)")
+        ax.legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+                  borderaxespad=0.0)
     if split:
-        axes[0].set_title("stable (no-shimmy) regions", fontsize=9)
-        axes[1].set_title("rotational-dominant shimmy regions", fontsize=9)
+        axes[0].set_title("stable (no-shimmy) regions, shaded", fontsize=9)
+        axes[1].set_title("rotational-dominant shimmy regions, shaded", fontsize=9)
     fig.suptitle(title or "shimmy region boundaries")
     return _finish(fig, path)
 

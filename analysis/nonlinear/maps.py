@@ -17,17 +17,17 @@ from __future__ import annotations
 import json
 import math
 import os
-import platform
 import sys
 import uuid
 import zipfile
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..compiled import CompiledModel
-from .metrics import CLASSES, METRIC_NAMES, METRIC_UNITS, NO_SHIMMY, MetricOptions
+from .file_attrs import common_attrs, flat_attrs, options_from_attrs
+from .metrics import CLASSES, METRIC_DESCRIPTIONS, METRIC_NAMES, METRIC_UNITS, NO_SHIMMY, MetricOptions
 from .simulate import STATUSES, SimulationOptions, simulate
 from .sweep_backends import ChunkFailure, make_backend
 
@@ -54,18 +54,6 @@ def check_axis(values, name: str, unit: str) -> np.ndarray:
 
 def manifest_path(model: CompiledModel) -> str:
     return str(model.library_path.parent / "manifest.json")
-
-
-def versions() -> dict[str, str]:
-    """Library versions recorded with every map."""
-    import casadi
-    import scipy
-    import xarray
-
-    import nlgshimmy
-
-    return {"python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
-            "casadi": casadi.__version__, "xarray": xarray.__version__, "nlgshimmy": nlgshimmy.__version__}
 
 
 @dataclass
@@ -333,26 +321,50 @@ def _task():
     return compute_chunk
 
 
+#: class -> what it means, for the ``classification`` variable's comment (metrics.py)
+_CLASS_TEXT = ("stable: psi and delta amplitudes below metric_stable_amplitude and not growing; "
+               "rotational-dominant: psi_amp >= metric_dominance_ratio * delta_amp; lateral-dominant: "
+               "otherwise; diverged: run left the state limits; failed: no equilibrium or integrator "
+               "failure; growing: small but growing faster than metric_growth_tol; decaying: larger but "
+               "clearly decaying at t_end (no shimmy)")
+
+
 def _assemble(plan: MapPlan, done: dict[int, dict]):
     import xarray as xr
 
     shape = (plan.velocities.size, plan.forces.size)
     order = range(plan.n_points)
     metrics = np.array([done[i]["metrics"] for i in order]).reshape(*shape, len(METRIC_NAMES))
-    data = {name: (("V", "Fz"), metrics[..., k], {"units": METRIC_UNITS[name]})
-            for k, name in enumerate(METRIC_NAMES)}
+    window = f" (the last {plan.sim.window:g} s of {plan.sim.t_end:g} s)"
+    data = {}
+    for k, name in enumerate(METRIC_NAMES):
+        long_name, definition = METRIC_DESCRIPTIONS[name]
+        data[name] = (("V", "Fz"), metrics[..., k], {"long_name": long_name, "units": METRIC_UNITS[name],
+                                                     "comment": definition + window + "; NaN where the "
+                                                     "run did not end ok"})
+    meanings = {"status": ("run status", "how the run ended: ok; diverged (non-finite or beyond "
+                           "sim_limits_divergence_factor x a state limit); failed (no static equilibrium "
+                           "or integrator failure inside the limits); state-limit (beyond a state or "
+                           "output limit)"),
+                "classification": ("shimmy class", _CLASS_TEXT)}
     for name, labels in (("status", STATUSES), ("classification", CLASSES)):
         codes = np.array([done[i][name] for i in order], dtype=np.int8).reshape(shape)
-        data[name] = (("V", "Fz"), codes, {"flag_values": np.arange(len(labels), dtype=np.int8),
+        long_name, comment = meanings[name]
+        data[name] = (("V", "Fz"), codes, {"long_name": long_name, "comment": comment,
+                                           "flag_values": np.arange(len(labels), dtype=np.int8),
                                            "flag_meanings": " ".join(labels)})
     data["t_stop"] = (("V", "Fz"), np.array([done[i]["t_stop"] for i in order]).reshape(shape),
-                      {"units": "s"})
+                      {"long_name": "simulated time reached", "units": "s",
+                       "comment": "sim_t_end for a run that ended ok, else the end of the last "
+                                  "integrated segment"})
     pset = dict(zip(plan.model.param_names, plan.p_base.tolist(), strict=True))
-    attrs = {"model": plan.model.name, "model_hash": plan.model.hash, "family": plan.model.family,
-             "parameter_set": plan.parameter_toml, "parameters": json.dumps(pset),
-             "simulation_options": json.dumps(plan.sim.to_attrs(), default=float),
-             "metric_options": json.dumps(plan.met.to_attrs()), "versions": json.dumps(versions())}
-    coords = {"V": ("V", plan.velocities, {"units": "m/s"}), "Fz": ("Fz", plan.forces, {"units": "N"})}
+    pset.pop("V"), pset.pop("Fz")  # the coordinates
+    attrs = common_attrs(plan.model.name, plan.model.hash, plan.model.family, pset, asdict(plan.sim),
+                         f"nlgshimmy shimmy map of model {plan.model.name} over (V, Fz)")
+    attrs["parameter_set"] = plan.parameter_toml
+    attrs.update(flat_attrs("metric", plan.met.to_attrs()))
+    coords = {"V": ("V", plan.velocities, {"long_name": "forward velocity", "units": "m/s"}),
+              "Fz": ("Fz", plan.forces, {"long_name": "vertical force from the airframe", "units": "N"})}
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
@@ -451,7 +463,7 @@ POINT_REGIONS = {"stable": NO_SHIMMY}
 
 def _growth_tol(shimmy_maps: list[ShimmyMap]) -> float:
     """The largest ``growth_tol`` [1/s] of the maps' metric options (default MetricOptions')."""
-    tols = [json.loads(m.dataset.attrs.get("metric_options", "{}")).get("growth_tol") for m in shimmy_maps]
+    tols = [options_from_attrs(m.dataset.attrs, "metric").get("growth_tol") for m in shimmy_maps]
     tols = [t for t in tols if t is not None]
     return max(tols) if tols else MetricOptions().growth_tol
 

@@ -47,6 +47,34 @@ METRIC_NAMES = ("psi_amp", "delta_amp", "delta_star_amp", "beta_amp", "beta_star
 METRIC_UNITS = {"psi_amp": "rad", "delta_amp": "rad", "delta_star_amp": "m", "beta_amp": "rad",
                 "beta_star_amp": "m", "eta_amp": "m", "eta_mean": "m", "frequency": "Hz",
                 "growth_rate": "1/s"}
+#: name -> (long_name, definition) of each metric, for file metadata (see the module docstring)
+METRIC_DESCRIPTIONS = {
+    "psi_amp": ("rotational (torsion) amplitude psi",
+                "half the peak-to-peak value of psi over the final metrics window"),
+    "delta_amp": ("lateral amplitude delta",
+                  "half the peak-to-peak value of delta over the final metrics window"),
+    "delta_star_amp": ("lateral stroke amplitude delta*",
+                       "half the peak-to-peak value of delta* = delta * l_g (l_g: the model's lg output, "
+                       "else lg0) over the final metrics window"),
+    "beta_amp": ("longitudinal amplitude beta",
+                 "half the peak-to-peak value of beta over the final metrics window (NaN: model "
+                 "without beta)"),
+    "beta_star_amp": ("longitudinal stroke amplitude beta*",
+                      "half the peak-to-peak value of beta* = beta * l_g over the final metrics window "
+                      "(NaN: model without beta)"),
+    "eta_amp": ("axial stroke amplitude eta",
+                "half the peak-to-peak value of the shock-absorber stroke eta over the final metrics "
+                "window (NaN: model without eta)"),
+    "eta_mean": ("mean axial stroke eta", "mean of eta over the final metrics window (NaN: model "
+                 "without eta)"),
+    "frequency": ("dominant frequency",
+                  "from the mean crossings of the larger of psi and delta (in rad) over the final "
+                  "metrics window, linearly interpolated; NaN when it does not oscillate"),
+    "growth_rate": ("envelope growth rate",
+                    "least-squares slope of ln(half swing between consecutive extrema) against time "
+                    "over the final metrics window, for the larger of psi and delta: negative "
+                    "decaying, ~0 limit cycle, positive growing; NaN below noise_factor x abstol"),
+}
 
 
 @dataclass(frozen=True)

@@ -129,6 +129,8 @@ class SimulationResult:
     options: SimulationOptions | None = None
     state_units: list[str] = field(default_factory=list)
     output_units: list[str] = field(default_factory=list)
+    model_hash: str = ""
+    family: str = ""
 
     def units(self) -> dict[str, str]:
         """name -> SI unit of ``time``, every state and every output ("" if unknown)."""
@@ -153,22 +155,37 @@ class SimulationResult:
         return response_metrics(self, options)
 
     def to_dataset(self):
-        """xarray Dataset with one variable per state and output (``out_<name>``) over ``time``;
-        each variable and ``time`` carry a ``units`` attribute (SI, omitted if unknown)."""
+        """xarray Dataset with one variable per state and output (``out_<name>``) over ``time``,
+        in the conventions of ``map.nc`` (:mod:`.file_attrs`): ``long_name``, ``units`` (SI,
+        omitted if unknown) and ``comment`` on every variable; ``Conventions``, model and hash,
+        ``p_<name>`` parameters, ``sim_<option>`` options and versions as global attributes."""
         import xarray as xr
 
+        from .file_attrs import common_attrs
+
         units = self.units()
+        sampled = ("sampled at sim_sample_rate over the metrics window (from window_start) and at "
+                   "sim_monitor_rate before it" if self.options is None or self.options.record == "window"
+                   else "sampled at sim_sample_rate over the whole run")
 
-        def attrs_of(name):
-            return {"units": units[name]} if units.get(name) else {}
+        def attrs_of(name, long_name, what):
+            a = {"long_name": long_name, "comment": f"{what}; {sampled}"}
+            return {**a, "units": units[name]} if units.get(name) else a
 
-        data = {n: ("time", self.x[i], attrs_of(n)) for i, n in enumerate(self.state_names)}
-        data.update({f"out_{n}": ("time", self.y[i], attrs_of(n)) for i, n in enumerate(self.output_names)})
-        attrs = {"model": self.model, "status": self.status, "t_stop": self.t_stop,
-                 "window_start": self.window_start, "message": self.message}
-        if self.p is not None:
-            attrs.update({f"p_{n}": float(v) for n, v in zip(self.param_names, self.p, strict=True)})
-        return xr.Dataset(data, coords={"time": ("time", self.t, {"units": "s"})}, attrs=attrs)
+        data = {n: ("time", self.x[i], attrs_of(n, f"state {n}", f"state {n} of model {self.model}"))
+                for i, n in enumerate(self.state_names)}
+        data.update({f"out_{n}": ("time", self.y[i], attrs_of(n, f"output {n}", f"output {n} of model "
+                                                              f"{self.model}, a function of the state"))
+                     for i, n in enumerate(self.output_names)})
+        params = dict(zip(self.param_names, self.p, strict=True)) if self.p is not None else {}
+        attrs = common_attrs(self.model, self.model_hash, self.family, params,
+                             asdict(self.options) if self.options is not None else {},
+                             f"nlgshimmy time history of model {self.model}")
+        attrs.update({"status": self.status, "t_stop": self.t_stop, "window_start": self.window_start,
+                      "message": self.message})
+        time_attrs = {"long_name": "time", "units": "s", "comment": "simulated time from the start "
+                      "(t = 0: static equilibrium with psi = sim_psi0)"}
+        return xr.Dataset(data, coords={"time": ("time", self.t, time_attrs)}, attrs=attrs)
 
     def save(self, path: str | Path) -> Path:
         """Write ``.csv`` or ``.nc`` (NetCDF, h5netcdf, see :meth:`to_dataset`) by suffix.
@@ -372,7 +389,7 @@ def simulate(model: CompiledModel, p, options: SimulationOptions | None = None,
     return SimulationResult(model.name, list(model.state_names), list(model.output_names), t, xall,
                             yall, status, float(t_stop),
                             opts.t_end - opts.window, message, p.copy(), list(model.param_names), opts,
-                            **_units_of(model))
+                            **_model_info(model))
 
 
 def _progress_bar(opts: SimulationOptions, show: bool):
@@ -386,18 +403,20 @@ def _not_started(model: CompiledModel, p: np.ndarray, opts: SimulationOptions, w
     x = model.equilibrium_guess(p)[:, None]
     return SimulationResult(model.name, list(model.state_names), list(model.output_names), np.zeros(1), x,
                             outputs_along(model, x, p), "failed", 0.0, opts.t_end - opts.window, why,
-                            p.copy(), list(model.param_names), opts, **_units_of(model))
+                            p.copy(), list(model.param_names), opts, **_model_info(model))
 
 
 def _pad(units: list[str], n: int) -> list[str]:
     return (list(units) + [""] * n)[:n]
 
 
-def _units_of(model: CompiledModel) -> dict[str, list[str]]:
-    """state_units / output_units of a compiled model (output units from its manifest)."""
+def _model_info(model: CompiledModel) -> dict[str, list[str]]:
+    """state_units / output_units (output units from its manifest), model_hash and family of a
+    compiled model."""
     entry = getattr(model, "entry", None)
     return {"state_units": list(getattr(model, "state_units", [])),
-            "output_units": list(getattr(entry, "output_units", []) or [])}
+            "output_units": list(getattr(entry, "output_units", []) or []),
+            "model_hash": getattr(model, "hash", ""), "family": getattr(model, "family", "")}
 
 
 def _first_line(exc: Exception) -> str:
