@@ -26,6 +26,7 @@ COMMAND_MODULES: list[str] = [
     "nlgshimmy.commands.linear",
     "nlgshimmy.commands.bifurcation",
     "nlgshimmy.commands.design",
+    "nlgshimmy.commands.figures",
 ]
 
 

@@ -19,6 +19,7 @@ import numpy as np
 
 from .nonlinear.maps import ShimmyMap, common_points, plan_map, run_map
 from .nonlinear.simulate import SimulationOptions, simulate
+from .stage_progress import StageProgress
 
 #: the paper's cases: name -> (model, parameter set when the base is Table 1)
 CASES = {
@@ -37,6 +38,18 @@ SUBCASES = {
     "case4c": lambda b: {"r_p": b["r_p"] / 2},
 }
 DEFAULT_BASE = "seed-table1"
+#: models every run of ``reproduce`` loads (built first, with messages, if stale)
+MODELS = ("linear5", "nonlinear5", "nonlinear9", "coulomb9")
+#: rough relative cost of one map point per model (nonlinear5 = 1; from ``reproduce --quick`` on
+#: 2 workers); only the overall time estimate uses it
+POINT_COST = {"nonlinear5": 1.0, "nonlinear9": 1.7, "coulomb9": 3.5}
+#: rough cost of starting a map's worker pool, in the same unit
+MAP_COST = 20.0
+#: rough cost of other work in the same unit: building a model's library, one time history
+#: (recorded in full, in this process), the linear charts (quick, full)
+BUILD_COST = {"linear5": 25.0, "nonlinear5": 35.0, "nonlinear9": 120.0, "coulomb9": 190.0}
+HISTORY_COST = 3.0
+CHARTS_COST = (60.0, 600.0)
 
 
 def case_parameters(case: str, base=None):
@@ -90,6 +103,12 @@ class Reproducer:
         self.entries: list[IndexEntry] = []
         self._maps: dict[str, ShimmyMap] = {}
         self._models: dict = {}
+        self.prog = None  # StageProgress of the whole run (None: no overall progress)
+
+    def advance(self, n_points: int, model: str) -> None:
+        """Count ``n_points`` finished map points of ``model`` in the overall progress."""
+        if self.prog is not None:
+            self.prog.advance(n_points * POINT_COST.get(model, 1.0))
 
     def model(self, name: str):
         import nlgshimmy
@@ -119,7 +138,9 @@ class Reproducer:
             V, F = self.s.axes()
             plan = plan_map(self.model(name), V, F, self.pset(case), sim=self.s.sim)
             self._maps[case] = run_map(plan, self.out / "maps" / case, workers=self.workers,
-                                       scheduler=self.scheduler, progress=self.progress)
+                                       scheduler=self.scheduler, progress=self.progress,
+                                       desc=f"map {case_label(case)} ({name})",
+                                       on_points=lambda n: self.advance(n, name))
         return self._maps[case]
 
     def map_command(self, case: str) -> str:
@@ -171,6 +192,11 @@ class Reproducer:
                 for k, (v, f) in points.items()}
 
 
+def case_label(case: str) -> str:
+    """``case4a`` -> ``case 4a`` (how progress and the index name a case)."""
+    return case.replace("case", "case ", 1)
+
+
 def _valid(points: dict) -> dict:
     return {k: v for k, v in points.items() if v is not None}
 
@@ -183,9 +209,8 @@ def _fig_external(r: Reproducer, quick: bool) -> None:
         r.add("Fig. 5 (missing)", [], "", "analysis.figures.friction_figure is not installed")
     else:
         path = plot_figure5(r.out / "fig05_coulomb_torque.png")
-        r.add("Fig. 5: Coulomb torque vs sigma", [Path(path)], "python -c 'from nlgshimmy.analysis."
-              "figures.friction_figure import plot_figure5; plot_figure5(\"fig05.png\")'",
-              "coulomb9 T_CLM output")
+        r.add("Fig. 5: Coulomb torque vs sigma", [Path(path)], "nlgshimmy friction-figure --out DIR",
+              "coulomb9 T_CLM output (`--source eq19`: the paper's eq. 19)")
     try:
         from .figures.linear_charts import make_charts
     except ImportError:
@@ -196,7 +221,10 @@ def _fig_external(r: Reproducer, quick: bool) -> None:
         r.add("Figs. 8-10: linear stability map and design sensitivity (Case 1)",
               [Path(p) for p in paths if str(p).endswith(".png")],
               f"nlgshimmy charts {r.params_text('case2')}{' --quick' if quick else ''} --out DIR/linear",
-              f"linear5, {r.params_text('case2')}")
+              f"linear5, {r.params_text('case2')}; each curve is the critical Fz (lowest loss of "
+              "stability as Fz grows) searched in [0, 200 kN] at V = 2-100 m/s, drawn where that "
+              "crossing exists: a curve starts and stops where it leaves this interval (the caption under "
+              "each panel says what lies beyond its ends)")
 
 
 def _fig7(r: Reproducer) -> None:
@@ -208,7 +236,8 @@ def _fig7(r: Reproducer) -> None:
         name, _ = CASES[case]
         plan = plan_map(r.model(name), V, [r.s.fz_line], r.pset(case), sim=r.s.sim)
         ds = run_map(plan, r.out / "maps" / f"fig7_{case}", workers=r.workers, scheduler=r.scheduler,
-                     progress=r.progress).dataset
+                     progress=r.progress, desc=f"Fig. 7 line, {case_label(case)} ({name})",
+                     on_points=lambda n, name=name: r.advance(n, name)).dataset
         curves[f"{name} ({case})"] = (V, ds["psi_amp"].values[:, 0], ds["delta_amp"].values[:, 0])
         cmds.append(f"nlgshimmy map --model {name} {r.params_text(case)} "
                     f"--v-range {V[0]:g}:{V[-1]:g}:{V.size} --fz-range {r.s.fz_line:g}:{r.s.fz_line:g}:1 "
@@ -298,7 +327,11 @@ def write_index(r: Reproducer, elapsed: float) -> Path:
              "last window) are below the stable amplitude and not growing (else 'growing'); 'decaying' if "
              "larger but clearly decaying at t_end (not settled, no shimmy); otherwise rotational- or "
              "lateral-dominant. The stable (no-shimmy) regions of the figures are stable + decaying "
-             "(docs/simulation.md).", ""]
+             "(docs/simulation.md). Region boundaries are at grid resolution: they are the 0.5 level of "
+             "a 0/1 region mask interpolated between neighbouring grid points, so on a coarse grid (e.g. "
+             "--quick) they are staircases and can show small spurious islands or closed loops (such as "
+             "one near V = 55 m/s, Fz = 95 kN on the quick grid) that a finer grid removes; shaded is "
+             "the inside of each region.", ""]
     for e in r.entries:
         lines += [f"## {e.figure}", "", f"- command: `{e.command}`" if e.command else "- command: (none)",
                   f"- settings: {e.settings}", ""]
@@ -329,13 +362,57 @@ def reproduce(out_dir: str | Path, quick: bool = False, workers: int = 2, schedu
     out.mkdir(parents=True, exist_ok=True)
     s = settings or (ReproduceSettings.quick() if quick else ReproduceSettings())
     r = Reproducer(out, s, workers, scheduler, progress, points, base, base_ref)
-    _fig_external(r, quick)
-    _fig7(r)
-    _fig11(r)
-    _boundary_figure(r, "fig12", ["case2"], "case2", "Fig. 12: linear vs Case 2", linearize="nonlinear5")
-    _boundary_figure(r, "fig13", ["case2", "case3"], "case3", "Fig. 13: linear, Case 2 and Case 3")
-    fig14 = ["case3", "case4"]
-    pts = _boundary_figure(r, "fig14", fig14, "case4", "Fig. 14: linear, Case 3 and Case 4")
-    _fig14_bottom(r, pts, fig14)
-    _fig15(r)
+    prog = r.prog = StageProgress(_stage_costs(s, quick), bar=progress)
+    try:
+        with prog.stage(STAGES[0]):
+            for name in MODELS:
+                r.model(name)
+        with prog.stage(STAGES[1]):
+            _fig_external(r, quick)
+        with prog.stage(STAGES[2]):
+            _fig7(r)
+        with prog.stage(STAGES[3]):
+            _fig11(r)
+        with prog.stage(STAGES[4]):
+            _boundary_figure(r, "fig12", ["case2"], "case2", "Fig. 12: linear vs Case 2",
+                             linearize="nonlinear5")
+        with prog.stage(STAGES[5]):
+            _boundary_figure(r, "fig13", ["case2", "case3"], "case3", "Fig. 13: linear, Case 2 and Case 3")
+        fig14 = ["case3", "case4"]
+        with prog.stage(STAGES[6]):
+            pts = _boundary_figure(r, "fig14", fig14, "case4", "Fig. 14: linear, Case 3 and Case 4")
+            _fig14_bottom(r, pts, fig14)
+        with prog.stage(STAGES[7]):
+            _fig15(r)
+    finally:
+        prog.close()
     return write_index(r, time.perf_counter() - t0)
+
+
+#: the stages of ``reproduce``, in order (progress names each)
+STAGES = ("build models (derive and compile what is stale)",
+          "Figs. 5, 8-10: Coulomb torque and linear charts (linear5)",
+          "Fig. 7: amplitude lines, case 2 (nonlinear5) and case 3 (nonlinear9)",
+          "Fig. 11: map case 2 (nonlinear5)",
+          "Fig. 12: linear boundary and time histories, case 2",
+          "Fig. 13: map case 3 (nonlinear9) and time histories",
+          "Fig. 14: map case 4 (coulomb9), time histories, case 3 vs case 4",
+          "Fig. 15: maps case 4a, 4b, 4c (coulomb9)")
+
+
+def _stage_costs(s: ReproduceSettings, quick: bool) -> dict[str, float]:
+    """Estimated cost of each stage (unit: a nonlinear5 map point; see POINT_COST)."""
+    from ..codegen.build import is_up_to_date
+
+    n_map = int(s.v_grid[2]) * int(s.fz_grid[2])
+    c5, c9, c4 = (POINT_COST[m] for m in ("nonlinear5", "nonlinear9", "coulomb9"))
+    hist = 3 * HISTORY_COST
+    costs = (sum(BUILD_COST[m] for m in MODELS if not is_up_to_date(m)),
+             CHARTS_COST[0 if quick else 1],
+             s.n_line * (c5 + c9) + 2 * MAP_COST,
+             n_map * c5 + MAP_COST,
+             hist * c5,
+             n_map * c9 + MAP_COST + hist * c9,
+             n_map * c4 + MAP_COST + hist * c4 + hist * (c9 + c4),
+             3 * (n_map * c4 + MAP_COST))
+    return dict(zip(STAGES, costs, strict=True))

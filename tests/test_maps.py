@@ -269,13 +269,22 @@ def test_decaying_points_are_in_the_stable_region_but_never_point_a():
 
 
 def test_reproduce_writes_every_figure_and_an_index(tmp_path, capsys):
-    from nlgshimmy.analysis.reproduce import ReproduceSettings, reproduce
+    from nlgshimmy.analysis.reproduce import STAGES, ReproduceSettings, reproduce
 
     tiny = ReproduceSettings(v_grid=(10.0, 90.0, 3), fz_grid=(2e4, 2e5, 3), n_line=3,
                              sim=SimulationOptions(t_end=3.0, window=1.0))
-    index = reproduce(tmp_path, workers=1, progress=False, settings=tiny,
+    index = reproduce(tmp_path, workers=1, progress=True, settings=tiny,
                       points={"A": (10.0, 2e4), "B": (50.0, 2e5)})
+    err = capsys.readouterr().err  # progress: every stage and every map named
+    for k, label in enumerate(STAGES, start=1):
+        assert f"[{k}/{len(STAGES)}] {label}" in err
+    for bar in ("map case 2 (nonlinear5)", "map case 3 (nonlinear9)", "map case 4 (coulomb9)",
+                "map case 4a (coulomb9)", "map case 4b (coulomb9)", "map case 4c (coulomb9)",
+                "Fig. 7 line, case 3 (nonlinear9)", "reproduce, stage 8/8", "done in"):
+        assert bar in err, bar
     text = index.read_text()
+    assert "nlgshimmy friction-figure --out DIR" in text and "python -c" not in text
+    assert "grid resolution" in text and "V = 55 m/s, Fz = 95 kN" in text
     for fig in ("Fig. 5", "Fig. 7", "Fig. 11", "Fig. 12", "Fig. 13", "Fig. 14", "Fig. 15"):
         assert fig in text
     for png in ("fig07_amplitude_vs_V", "fig11_case2_amplitudes", "fig12_boundaries", "fig13_histories",

@@ -9,6 +9,7 @@ no pyplot state), so the numerics never load it.
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -82,6 +83,32 @@ def boundary_family(model, vary: str, vary_values: Sequence[float], values: Sequ
     return BoundaryFamily(vary, vary_values, results, model.family)
 
 
+def _runs(values: np.ndarray) -> str:
+    """'2-4, 96-100' for sorted values, joining neighbours of the sweep into runs."""
+    return ", ".join(f"{a:.3g}" if a == b else f"{a:.3g}-{b:.3g}" for a, b in values)
+
+
+def curve_ends_text(fam: BoundaryFamily) -> str:
+    """Where the curves of ``fam`` start and stop and why: for each curve with values of P1
+    without a crossing, the status there (e.g. 'stable in range') and those values."""
+    parts = []
+    for v, r in zip(fam.vary_values, fam.results, strict=True):
+        crit = r.critical()
+        gaps: dict[str, list[tuple[float, float]]] = {}
+        for i in np.flatnonzero(~np.isfinite(crit)):
+            runs = gaps.setdefault(r.status[i], [])
+            if runs and i > 0 and not np.isfinite(crit[i - 1]) and r.status[i - 1] == r.status[i]:
+                runs[-1] = (runs[-1][0], float(r.values[i]))
+            else:
+                runs.append((float(r.values[i]), float(r.values[i])))
+        if gaps:
+            along = fam.results[0].along
+            where = "; ".join(f"{status} at {along} = {_runs(runs)} {param_unit(along, fam.family)}".rstrip()
+                              for status, runs in gaps.items())
+            parts.append(f"{fam.vary} = {v:.4g}: {where}")
+    return "; ".join(parts) if parts else "every curve has a crossing at every value"
+
+
 def _save(ax, path: Path, title: str) -> Path:
     ax.set_title(title, fontsize=10)
     ax.figure.savefig(path, dpi=150)
@@ -108,11 +135,11 @@ def make_charts(out_dir: str | Path, model: str = "linear5", quick: bool = False
     base = stability_boundary(m, V, p=p)
     base.save(out, stem="fig8_boundary")
     ax = base.plot()
-    paths.append(_save(ax, out / "fig8_boundary.png", f"Fig. 8: linear stability map ({model})"))
+    paths.append(_save(ax, out / "fig8_boundary.png", f"Fig. 8: linear stability map ({m.name})"))
     for fig, pair in (("fig9", ("k_psi", "c_psi")), ("fig10", ("phi", "e"))):
         from matplotlib.figure import Figure
 
-        f = Figure(figsize=(6.4, 8.0), layout="constrained")
+        f = Figure(figsize=(6.4, 9.0), layout="constrained")
         axes = f.subplots(2, 1)
         for ax, name in zip(axes, pair, strict=True):
             i = m.param_names.index(name)
@@ -120,7 +147,14 @@ def make_charts(out_dir: str | Path, model: str = "linear5", quick: bool = False
             fam.plot(ax)
             unit = specs_of(m.family)[name].unit
             ax.set_title(f"variation of {name} (baseline {p[i]:.4g} {unit})", fontsize=9)
-        f.suptitle(f"{'Fig. 9' if fig == 'fig9' else 'Fig. 10'}: boundary sensitivity ({model})")
+            ax.text(0.0, -0.2, textwrap.fill(f"no crossing in [0, {base.locate_range[1] / 1e3:g} kN] "
+                                             f"(curve absent): {curve_ends_text(fam)}", 110),
+                    transform=ax.transAxes, fontsize=6.5, va="top")
+        caption = (f"curves: critical Fz (lowest loss of stability as Fz grows) at {V.size} velocities "
+                   f"V = {V[0]:g}-{V[-1]:g} m/s, drawn where it lies in "
+                   f"[0, {base.locate_range[1] / 1e3:g} kN]")
+        f.suptitle(f"{'Fig. 9' if fig == 'fig9' else 'Fig. 10'}: boundary sensitivity ({m.name})\n"
+                   + textwrap.fill(caption, 90), fontsize=9)
         path = out / f"{fig}_{'_'.join(pair)}.png"
         f.savefig(path, dpi=150)
         paths.append(path)
@@ -128,5 +162,5 @@ def make_charts(out_dir: str | Path, model: str = "linear5", quick: bool = False
     grid = stability_grid(m, V, Fz, p=p)
     grid.save(out / "heatmap_grid.csv")
     paths.append(_save(grid.plot(boundary=base), out / "heatmap_max_real.png",
-                       f"{model}: largest real part over V x Fz"))
+                       f"{m.name}: largest real part over V x Fz"))
     return paths

@@ -88,7 +88,7 @@ def plot_amplitude_surfaces(shimmy_map, path: str | Path | None = None):
     from matplotlib.colors import Normalize
 
     plt = _pyplot()
-    fig = plt.figure(figsize=(11, 8.5))
+    fig = plt.figure(figsize=(11, 8.5), layout="constrained")
     for col, (var, title) in enumerate((("psi_amp", "rotational amplitude psi [rad]"),
                                         ("delta_amp", "lateral amplitude delta [rad]"))):
         V, F, A = _grid(shimmy_map, var)
@@ -138,12 +138,15 @@ def region_mask(shimmy_map, region: str) -> np.ndarray:
 
 
 def _draw_boundary(ax, shimmy_map, region: str, color, style, label: str, lw: float = 1.6,
-                   zorder: float = 2.0) -> None:
-    """The boundary of ``region`` (0.5 level of its mask) with that side shaded in ``color``."""
+                   zorder: float = 2.0, shade: float = 0.0) -> None:
+    """The boundary of ``region`` (0.5 level of its mask); with ``shade`` > 0 the inside is
+    filled in ``color`` at that opacity."""
     V, F, _ = _grid(shimmy_map, "psi_amp")
     mask = region_mask(shimmy_map, region)
     if 0 < mask.sum() and V.size > 1 and F.size > 1:
-        ax.contourf(V, F / 1e3, mask.T, levels=[0.5, 1.5], colors=[color], alpha=0.10, zorder=zorder - 1)
+        if shade > 0:
+            ax.contourf(V, F / 1e3, mask.T, levels=[0.5, 1.5], colors=[color], alpha=shade,
+                        zorder=zorder - 1)
         if mask.sum() < mask.size:
             ax.contour(V, F / 1e3, mask.T, levels=[0.5], colors=[color], linestyles=[style], linewidths=lw,
                        zorder=zorder)
@@ -164,24 +167,27 @@ def plot_region_boundaries(maps: dict, path: str | Path | None = None, linear=No
     (V, Fz) marked on the plot (e.g. A, B, C).
     split=False: solid line, stable-region boundary (no-shimmy line: classes stable and
     decaying, see :func:`region_mask`); dashed, rotational-dominant region. split=True: stable
-    regions (top) and rotational-dominant regions (bottom), one line style per map. The side
-    of each boundary inside its region is shaded in the map's colour; boundaries are at grid
-    resolution (the 0.5 level of a 0/1 mask between grid points). Legends sit outside the axes.
+    regions (top) and rotational-dominant regions (bottom), one line style per map. Shaded in
+    each map's colour: its stable region (and in Fig 15 bottom its rotational-dominant region),
+    so the stable side of every line is obvious. Boundaries are at grid resolution (the 0.5
+    level of a 0/1 mask between grid points). Legends sit outside the axes.
     """
     plt = _pyplot()
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     n = 2 if split else 1
     fig, axes = plt.subplots(n, 1, figsize=(9.6, 4.6 * n), squeeze=False)
     axes = axes[:, 0]
+    shade = min(0.15, max(0.05, 0.2 / len(maps)))  # overlapping fills stay readable
     for k, (label, smap) in enumerate(maps.items()):
         c = colors[(k + 1) % len(colors)]
         if split:
             style, lw = _SPLIT_STYLES[k % len(_SPLIT_STYLES)]
             for ax, region, what in ((axes[0], "stable", "stable region"),
                                      (axes[1], "rotational-dominant", "rotational-dominant")):
-                _draw_boundary(ax, smap, region, c, style, f"{label}: {what}", lw=lw, zorder=2 + k)
+                _draw_boundary(ax, smap, region, c, style, f"{label}: {what}", lw=lw, zorder=2 + k,
+                               shade=shade)
         else:
-            _draw_boundary(axes[0], smap, "stable", c, "solid", f"{label}: stable region")
+            _draw_boundary(axes[0], smap, "stable", c, "solid", f"{label}: stable region", shade=shade)
             _draw_boundary(axes[0], smap, "rotational-dominant", c, "dashed",
                            f"{label}: rotational-dominant")
     if linear is not None and not isinstance(linear, dict):
@@ -202,7 +208,8 @@ def plot_region_boundaries(maps: dict, path: str | Path | None = None, linear=No
         ax.grid(alpha=0.3)
         handles, labels = ax.get_legend_handles_labels()
         handles.append(plt.Rectangle((0, 0), 1, 1, color="0.5", alpha=0.25))
-        labels.append("shaded: inside the region\n(grid resolution)")
+        labels.append("shaded: inside the region" if split or ax is not axes[0] else
+                      "shaded: stable (no-shimmy) side")
         ax.legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0),
                   borderaxespad=0.0)
     if split:

@@ -244,31 +244,35 @@ def plan_map(model: CompiledModel, velocities, forces, pset=None, overrides: dic
 
 def run_map(plan: MapPlan, out_dir: str | Path | None = None, workers: int = 1,
             scheduler: str | None = None, dask_local: bool = False, chunk_size: int | None = None,
-            progress: bool = True, timeout: float = 10.0) -> ShimmyMap:
+            progress: bool = True, timeout: float = 10.0, desc: str | None = None,
+            on_points=None) -> ShimmyMap:
     """Compute (or resume) the map of ``plan``; with ``out_dir`` persist and write ``map.nc``.
 
     Points whose run failed (status ``failed``: no equilibrium, CVODES stopped inside the
     limits) or whose chunk raised or lost its worker are in the map with status ``failed``;
     ``ShimmyMap.failures`` lists the chunk errors, and a rerun retries those points. With
     ``out_dir`` the folder is locked for the run (:class:`.folder_lock.FolderBusy` if another
-    run holds it)."""
+    run holds it). ``desc`` names the progress bar (default "<model> map"); ``on_points(n)`` is
+    called with the number of points each finished chunk adds (e.g. an overall progress bar)."""
     from .folder_lock import FolderLock
 
     if chunk_size is not None and chunk_size < 1:
         raise MapError(f"chunk_size = {chunk_size} points per task is outside its valid range: "
                        f"an integer >= 1 (or None: automatic)")
     if out_dir is None:
-        return _compute(plan, None, workers, scheduler, dask_local, chunk_size, progress, timeout)
+        return _compute(plan, None, workers, scheduler, dask_local, chunk_size, progress, timeout, desc,
+                        on_points)
     out_dir = Path(out_dir)
     with FolderLock(out_dir):
         shimmy = _compute(plan, PartialStore(out_dir, plan.fingerprint()), workers, scheduler,
-                          dask_local, chunk_size, progress, timeout)
+                          dask_local, chunk_size, progress, timeout, desc, on_points)
         shimmy.save(out_dir / MAP_FILE)
     return shimmy
 
 
 def _compute(plan: MapPlan, store: PartialStore | None, workers: int, scheduler: str | None,
-             dask_local: bool, chunk_size: int | None, progress: bool, timeout: float) -> ShimmyMap:
+             dask_local: bool, chunk_size: int | None, progress: bool, timeout: float,
+             desc: str | None = None, on_points=None) -> ShimmyMap:
     from tqdm import tqdm
 
     done = store.load(plan.n_points) if store else {}
@@ -281,7 +285,7 @@ def _compute(plan: MapPlan, store: PartialStore | None, workers: int, scheduler:
         backend = make_backend(workers, scheduler, dask_local, timeout)
         tasks = ((cid, plan.point_params(idx), plan.sim, plan.met) for cid, idx in enumerate(pieces))
         bar = tqdm(total=plan.n_points, initial=plan.n_points - missing.size, unit="pt",
-                   desc=f"{plan.model.name} map", disable=not progress, smoothing=0.1)
+                   desc=desc or f"{plan.model.name} map", disable=not progress, smoothing=0.1)
         try:
             for cid, outcome in backend.run(_task(), manifest_path(plan.model), tasks):
                 if isinstance(outcome, ChunkFailure):  # not saved: its points are retried on resume
@@ -292,6 +296,8 @@ def _compute(plan: MapPlan, store: PartialStore | None, workers: int, scheduler:
                 for j, idx in enumerate(pieces[cid]):
                     done[int(idx)] = {k: outcome[k][j] for k in RECORD_KEYS}
                 bar.update(len(pieces[cid]))
+                if on_points is not None:
+                    on_points(len(pieces[cid]))
         finally:
             bar.close()
             backend.close()
