@@ -68,6 +68,7 @@ class ManifestEntry:
     timings_s: dict[str, float] = field(default_factory=dict)
     c_bytes: int = 0
     notes: str = ""
+    state_descriptions: list[str] = field(default_factory=list)  # meaning of each state
     action: str = ""  # what the last ensure_built did: built / up-to-date
 
     @classmethod
@@ -266,8 +267,10 @@ def _ensure_symbolic(sym, fp: str, derive_s: float, force: bool, root: Path) -> 
     h = content_hash(sym)
     try:
         if not force and _up_to_date(entry, None, h):
-            if fp and entry.source_fingerprint != fp:  # e.g. a comment edit: same equations
-                entry.source_fingerprint = fp
+            descriptions = [s.description for s in sym.state_info]
+            if (fp and entry.source_fingerprint != fp) or entry.state_descriptions != descriptions:
+                entry.source_fingerprint = fp or entry.source_fingerprint  # e.g. a comment edit
+                entry.state_descriptions = descriptions  # manifests written before the field
                 entry.write(root / sym.name / MANIFEST)
             entry.action = "up-to-date"
             return entry
@@ -348,6 +351,7 @@ def _build(sym, hash_: str, fingerprint: str, root: Path, derive_s: float) -> Ma
                    "compile": t3 - t2},
         c_bytes=c_final.stat().st_size,
         notes=sym.notes,
+        state_descriptions=[s.description for s in sym.state_info],
     )
     entry.write(outdir / MANIFEST)
     return entry

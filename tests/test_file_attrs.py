@@ -55,6 +55,7 @@ def test_history_file_attributes(tmp_path, compiled):
     _check_common(ds, m)
     assert ds.attrs["p_V"] == 40.0 and ds.attrs["p_Fz"] == 6e4 and ds.attrs["status"] == "ok"
     assert ds["psi"].attrs["units"] == "rad" and ds["time"].attrs["units"] == "s"
+    assert ds["psi"].attrs["long_name"] == "torsion of the strut end about the strut axis"
 
 
 def test_old_map_files_still_load(tmp_path):

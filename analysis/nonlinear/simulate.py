@@ -131,6 +131,7 @@ class SimulationResult:
     output_units: list[str] = field(default_factory=list)
     model_hash: str = ""
     family: str = ""
+    state_descriptions: list[str] = field(default_factory=list)
 
     def units(self) -> dict[str, str]:
         """name -> SI unit of ``time``, every state and every output ("" if unknown)."""
@@ -172,8 +173,10 @@ class SimulationResult:
             a = {"long_name": long_name, "comment": f"{what}; {sampled}"}
             return {**a, "units": units[name]} if units.get(name) else a
 
-        data = {n: ("time", self.x[i], attrs_of(n, f"state {n}", f"state {n} of model {self.model}"))
-                for i, n in enumerate(self.state_names)}
+        meaning = dict(zip(self.state_names, _pad(self.state_descriptions, len(self.state_names)),
+                           strict=True))
+        data = {n: ("time", self.x[i], attrs_of(n, meaning[n] or f"state {n}", f"state {n} of model "
+                                                f"{self.model}")) for i, n in enumerate(self.state_names)}
         data.update({f"out_{n}": ("time", self.y[i], attrs_of(n, f"output {n}", f"output {n} of model "
                                                               f"{self.model}, a function of the state"))
                      for i, n in enumerate(self.output_names)})
@@ -411,12 +414,13 @@ def _pad(units: list[str], n: int) -> list[str]:
 
 
 def _model_info(model: CompiledModel) -> dict[str, list[str]]:
-    """state_units / output_units (output units from its manifest), model_hash and family of a
-    compiled model."""
+    """state_units / output_units / state_descriptions (from its manifest), model_hash and
+    family of a compiled model."""
     entry = getattr(model, "entry", None)
     return {"state_units": list(getattr(model, "state_units", [])),
             "output_units": list(getattr(entry, "output_units", []) or []),
-            "model_hash": getattr(model, "hash", ""), "family": getattr(model, "family", "")}
+            "model_hash": getattr(model, "hash", ""), "family": getattr(model, "family", ""),
+            "state_descriptions": list(getattr(entry, "state_descriptions", []) or [])}
 
 
 def _first_line(exc: Exception) -> str:
