@@ -79,9 +79,14 @@ MODEL_HELP = ("built-in model name (see `nlgshimmy models`) or the path of a mod
               "build() returns a SymbolicModel, e.g. examples/my_gear.py")
 
 
-class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
-    """Shows each option's default (unless it is unset/off or the help already says it) and
-    keeps the epilog's line breaks."""
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows each option's default (unless it is unset/off or the help already says it); keeps
+    the line breaks of a text that has them (the exit codes), wraps the others."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        if "\n" in text:
+            return "".join(indent + line for line in text.splitlines(keepends=True))
+        return super()._fill_text(text, width, indent)
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
