@@ -67,7 +67,7 @@ def output_folder(path: str, option: str = "--out") -> Path:
 
 
 #: the exit codes of every command (README "Exit codes")
-EXIT_CODES = """exit codes:
+EXIT_CODES = """exit status:
   0    success (a run that diverged or hit a state limit is a result, not a failure)
   1    failed runs or map points (no static equilibrium, integrator stopped inside the limits)
   2    usage or input error (bad option, parameter out of range, unreadable file, build error)

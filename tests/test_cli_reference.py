@@ -84,7 +84,7 @@ def test_help_shows_defaults(command, expected):
                                      "charts", "simulate", "map", "reproduce"])
 def test_help_lists_exit_codes(command):
     text = _help(*([command] if command else []))
-    assert "exit codes:" in text
+    assert "exit status:" in text
     for code in ("0", "1", "2", "130"):
         assert f"\n  {code} " in text
     assert "(default: None)" not in text and "(default: False)" not in text
