@@ -19,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..cli import UsageError, add_param_args, output_folder, params_from_args
+from ..cli import UsageError, add_param_args, add_parser, output_folder, params_from_args
 
 
 def parse_vary(text: str, model, base) -> list:
@@ -201,8 +201,8 @@ def _cmd_design(args: argparse.Namespace) -> int:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("design", help="lightest damper/stiffness meeting a stability margin on an "
-                                       "operating envelope (IPOPT, exact eigenvalue gradients)")
+    p = add_parser(sub, "design", help="lightest damper/stiffness meeting a stability margin on an "
+                                        "operating envelope (IPOPT, exact eigenvalue gradients)")
     p.add_argument("--model", required=True, help="model name (linear5, nonlinear5, nonlinear9, "
                                                   "somieski1997)")
     p.add_argument("--vary", required=True, metavar="NAME[:LO:HI],...",

@@ -81,7 +81,8 @@ def test_help_shows_defaults(command, expected):
 
 
 @pytest.mark.parametrize("command", [None, "regenerate", "models", "params", "boundary", "sensitivity",
-                                     "charts", "simulate", "map", "reproduce"])
+                                     "charts", "friction-figure", "simulate", "map", "reproduce",
+                                     "design"])
 def test_help_lists_exit_codes(command):
     text = _help(*([command] if command else []))
     assert "exit status:" in text
