@@ -69,8 +69,8 @@ def output_folder(path: str, option: str = "--out") -> Path:
 #: the exit codes of every command (README "Exit codes")
 EXIT_CODES = """exit status:
   0    success (a run that diverged or hit a state limit is a result, not a failure)
-  1    failed runs or map points (no static equilibrium, integrator stopped inside the limits),
-       or a design that misses its margin or nonlinear check
+  1    part of the result failed: runs or map points (no static equilibrium, integrator
+       stopped inside the limits), a Hopf curve's continuation, or a design's margin or check
   2    usage or input error (bad option, parameter out of range, unreadable file, build error)
   130  interrupted by Ctrl-C (SIGINT), 143 by SIGTERM; a map keeps its finished points and
        running the same command again resumes"""

@@ -21,7 +21,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..cli import UsageError
+from ..cli import UsageError, add_parser
 from .linear import _add_sweep_args, _sweep
 
 
@@ -58,7 +58,7 @@ def _cmd_hopf(args: argparse.Namespace) -> int:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("hopf", help="Hopf points with criticality (l1) and two-parameter Hopf curves")
+    p = add_parser(sub, "hopf", help="Hopf points with criticality (l1) and two-parameter Hopf curves")
     _add_sweep_args(p)
     p.add_argument("--points-only", action="store_true",
                    help="only the Hopf points at the given values, no curve continuation")

@@ -82,7 +82,7 @@ def test_help_shows_defaults(command, expected):
 
 @pytest.mark.parametrize("command", [None, "regenerate", "models", "params", "boundary", "sensitivity",
                                      "charts", "friction-figure", "simulate", "map", "reproduce",
-                                     "design"])
+                                     "design", "hopf"])
 def test_help_lists_exit_codes(command):
     text = _help(*([command] if command else []))
     assert "exit status:" in text
