@@ -324,6 +324,11 @@ def _run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt as exc:
         print(f"nlgshimmy {args.command}: interrupted", file=sys.stderr)
         return interrupt_exit_code(exc)
+    except BrokenPipeError:  # output piped into e.g. `head`, which closed the pipe: not an error
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
+        return 0
 
 
 if __name__ == "__main__":

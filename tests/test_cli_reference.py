@@ -89,3 +89,14 @@ def test_help_lists_exit_codes(command):
     for code in ("0", "1", "2", "130"):
         assert f"\n  {code} " in text
     assert "(default: None)" not in text and "(default: False)" not in text
+
+
+def test_output_into_a_closed_pipe_is_not_a_traceback():
+    """`nlgshimmy params | head -1`: the reader closes the pipe early; no BrokenPipeError."""
+    import subprocess
+    import sys
+
+    cmd = f"{sys.executable} -m nlgshimmy params --model coulomb9 | head -1"
+    res = subprocess.run(cmd, shell=True, capture_output=True, text=True, timeout=120)
+    assert "Traceback" not in res.stderr and "BrokenPipe" not in res.stderr, res.stderr
+    assert res.stdout.strip()
