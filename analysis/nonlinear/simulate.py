@@ -132,6 +132,14 @@ class SimulationResult:
     model_hash: str = ""
     family: str = ""
     state_descriptions: list[str] = field(default_factory=list)
+    inputs: object | None = None  # the InputSchedule of a run with time-varying inputs
+
+    def input_values(self) -> dict[str, np.ndarray]:
+        """Scheduled parameter name -> its value at every sample [SI] ({} for step inputs)."""
+        if self.inputs is None:
+            return {}
+        vals = self.inputs.at(self.t).reshape(self.t.size, -1)
+        return {n: vals[:, j] for j, n in enumerate(self.inputs.names)}
 
     def units(self) -> dict[str, str]:
         """name -> SI unit of ``time``, every state and every output ("" if unknown)."""
@@ -180,6 +188,10 @@ class SimulationResult:
         data.update({f"out_{n}": ("time", self.y[i], attrs_of(n, f"output {n}", f"output {n} of model "
                                                               f"{self.model}, a function of the state"))
                      for i, n in enumerate(self.output_names)})
+        for n, v in self.input_values().items():  # time-varying inputs (piecewise-linear schedule)
+            a = {"long_name": f"input {n}", "comment": f"parameter {n} following the input schedule "
+                 f"(piecewise-linear between its knots); {sampled}"}
+            data[f"in_{n}"] = ("time", v, {**a, "units": _param_unit(n)} if _param_unit(n) else a)
         params = dict(zip(self.param_names, self.p, strict=True)) if self.p is not None else {}
         attrs = common_attrs(self.model, self.model_hash, self.family, params,
                              asdict(self.options) if self.options is not None else {},
@@ -194,7 +206,8 @@ class SimulationResult:
         """Write ``.csv`` or ``.nc`` (NetCDF, h5netcdf, see :meth:`to_dataset`) by suffix.
 
         CSV: one header line of ``name [unit]`` columns (``time [s]``, the states, then the
-        outputs, e.g. ``psi [rad],psi_dot [rad/s]``; bare ``name`` if the unit is unknown), then
+        outputs, e.g. ``psi [rad],psi_dot [rad/s]``; bare ``name`` if the unit is unknown; a run
+        with time-varying inputs adds ``in_<name> [unit]`` columns, e.g. ``in_V [m/s]``), then
         one row per sample (``np.loadtxt(path, delimiter=",", skiprows=1)`` reads it).
         """
         path = Path(path)
@@ -202,9 +215,12 @@ class SimulationResult:
             self.to_dataset().to_netcdf(path, engine="h5netcdf")
         elif path.suffix == ".csv":
             units = self.units()
+            inputs = self.input_values()
+            units.update({f"in_{n}": _param_unit(n) for n in inputs})
             header = ",".join(f"{n} [{units[n]}]" if units.get(n) else n
-                              for n in ["time", *self.state_names, *self.output_names])
-            table = np.column_stack([self.t, self.x.T, self.y.T])
+                              for n in ["time", *self.state_names, *self.output_names,
+                                        *(f"in_{n}" for n in inputs)])
+            table = np.column_stack([self.t, self.x.T, self.y.T, *inputs.values()])
             np.savetxt(path, table, delimiter=",", header=header, comments="", fmt="%.10g")
         else:
             raise ValueError(f"time history path {path}: suffix must be .csv or .nc")
@@ -290,14 +306,16 @@ def _near_limits(model: CompiledModel, x: np.ndarray, lim: StateLimits) -> bool:
 
 
 def outputs_along(model: CompiledModel, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Model outputs [ny, k] at the samples x [n, k] (one mapped CasADi call)."""
+    """Model outputs [ny, k] at the samples x [n, k] (one mapped CasADi call); ``p`` is one
+    vector [np] shared by all samples or one per sample [np, k] (time-varying inputs)."""
     k = x.shape[1]
     if not model.output_names or k == 0:
         return np.zeros((len(model.output_names), k))
-    key = (str(model.library_path), k)
+    shared = np.ndim(p) == 1
+    key = (str(model.library_path), k, shared)
     out_maps = _cache("out_maps")
     if key not in out_maps:
-        out_maps[key] = model.casadi_function("out").map(k, [False, True], [False])  # p shared
+        out_maps[key] = model.casadi_function("out").map(k, [False, shared], [False])
     return np.asarray(out_maps[key](x, p)).reshape(-1, k)
 
 
@@ -340,9 +358,13 @@ def check_memory(model: CompiledModel, opts: SimulationOptions,
 
 
 def simulate(model: CompiledModel, p, options: SimulationOptions | None = None,
-             x0=None, max_memory: float = DEFAULT_MAX_MEMORY, progress: bool = False) -> SimulationResult:
+             x0=None, inputs=None, max_memory: float = DEFAULT_MAX_MEMORY,
+             progress: bool = False) -> SimulationResult:
     """Integrate ``model`` at parameters ``p`` [np] from ``x0`` (default: :func:`initial_state`).
 
+    ``inputs`` (an :class:`~.inputs.InputSchedule`) makes the parameters it names
+    piecewise-linear in time (the others stay at ``p``); the default start is then the static
+    equilibrium at the inputs of t = 0, and ``result.p`` holds the parameters at t = 0.
     Returns a :class:`SimulationResult`; never raises on integration trouble (see status).
     Refuses (:class:`MemoryLimitError`) a run whose samples would exceed ``max_memory`` [B]
     (:func:`check_memory`). ``progress``: a tqdm bar of simulated time on stderr (shown only
@@ -353,6 +375,12 @@ def simulate(model: CompiledModel, p, options: SimulationOptions | None = None,
     p = np.asarray(p, dtype=float)
     if p.shape != (model.n_params,):
         raise ValueError(f"parameter vector has shape {p.shape}, {model.name} needs ({model.n_params},)")
+    advance = _step_input_advance(model, p, opts)
+    if inputs is not None:
+        from .inputs import ScheduleStepper
+
+        stepper = ScheduleStepper(model, p, inputs, opts)
+        advance, p = stepper.advance, stepper.params(0.0)
     if x0 is None:
         try:
             x = initial_state(model, p, opts.psi0)
@@ -366,16 +394,15 @@ def simulate(model: CompiledModel, p, options: SimulationOptions | None = None,
     status, message, t_stop = "ok", "", 0.0
     bar = _progress_bar(opts, progress)
     for start, dur, rate in _segments(opts):
-        integ, grid = _integrator(model, dur, rate, opts)
         try:
-            seg = np.asarray(integ(x0=x, p=p)["xf"])
+            times, seg, pseg = advance(x, start, dur, rate)
         except RuntimeError as exc:
             status = "diverged" if _near_limits(model, xs[-1][:, -1], opts.limits) else "failed"
             message = f"CVODES stopped in [{start:g}, {start + dur:g}] s: {_first_line(exc)}"
             break
-        ys = outputs_along(model, seg, p)
+        ys = outputs_along(model, seg, pseg)
         bad = _limit_violation(model, seg, ys, opts.limits)
-        ts.append(start + grid)
+        ts.append(times)
         xs.append(seg)
         ys_all.append(ys)
         t_stop = start + dur
@@ -392,7 +419,16 @@ def simulate(model: CompiledModel, p, options: SimulationOptions | None = None,
     return SimulationResult(model.name, list(model.state_names), list(model.output_names), t, xall,
                             yall, status, float(t_stop),
                             opts.t_end - opts.window, message, p.copy(), list(model.param_names), opts,
-                            **_model_info(model))
+                            inputs=inputs, **_model_info(model))
+
+
+def _step_input_advance(model: CompiledModel, p: np.ndarray, opts: SimulationOptions):
+    """advance(x, start, duration, rate) -> (times, states, p) for constant parameters ``p``."""
+    def advance(x: np.ndarray, start: float, duration: float, rate: float):
+        integ, grid = _integrator(model, duration, rate, opts)
+        return start + grid, np.asarray(integ(x0=x, p=p)["xf"]), p
+
+    return advance
 
 
 def _progress_bar(opts: SimulationOptions, show: bool):
@@ -407,6 +443,12 @@ def _not_started(model: CompiledModel, p: np.ndarray, opts: SimulationOptions, w
     return SimulationResult(model.name, list(model.state_names), list(model.output_names), np.zeros(1), x,
                             outputs_along(model, x, p), "failed", 0.0, opts.t_end - opts.window, why,
                             p.copy(), list(model.param_names), opts, **_model_info(model))
+
+
+def _param_unit(name: str) -> str:
+    from ..figures.axes import param_unit  # the parameter tables only, no matplotlib
+
+    return param_unit(name)
 
 
 def _pad(units: list[str], n: int) -> list[str]:

@@ -1,0 +1,59 @@
+"""A run with time-varying inputs: the response (psi, delta), the inputs (V, Fz) and, under
+them, the frozen-input linear stability margin (``analysis.linear.margin``), with the times
+where the margin crosses zero marked in every panel (matplotlib imported lazily)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .nonlinear_figures import _finish, _pyplot
+
+
+def plot_margin(margin, ax=None):
+    """Margin [1/s] against time on ``ax`` (new figure if None); unstable stretches shaded."""
+    if ax is None:
+        ax = _pyplot().subplots(figsize=(8, 2.2))[1]
+    m = np.where(margin.ok, margin.max_real, np.nan)
+    ax.plot(margin.t, m, lw=0.9, color="k")
+    ax.axhline(0.0, color="r", lw=0.7)
+    ax.fill_between(margin.t, 0.0, m, where=np.nan_to_num(m) > 0, color="r", alpha=0.25,
+                    label="linearly unstable (frozen inputs)")
+    ax.set_ylabel("max Re(lambda) [1/s]", fontsize=8)
+    what = f"frozen-input margin, linearization of {margin.model}"
+    ax.set_title(what + (f"\n({margin.note})" if margin.note else ""), fontsize=8)
+    ax.grid(alpha=0.3)
+    if np.any(np.nan_to_num(m) > 0):
+        ax.legend(fontsize=7, loc="best")
+    return ax
+
+
+def plot_input_run(result, margin=None, path: str | Path | None = None, title: str | None = None):
+    """psi, delta, V, Fz against time and the margin below (if given); returns the figure."""
+    plt = _pyplot()
+    inputs = result.input_values()
+    rows = [("psi", "psi [rad]", result.state("psi")), ("delta", "delta [rad]", result.state("delta"))]
+    if "V" in inputs:
+        rows.append(("V", "V [m/s]", inputs["V"]))
+    if "Fz" in inputs:
+        rows.append(("Fz", "Fz [kN]", inputs["Fz"] / 1e3))
+    rows += [(n, f"{n}", v) for n, v in inputs.items() if n not in ("V", "Fz")]
+    n = len(rows) + (margin is not None)
+    fig, axes = plt.subplots(n, 1, figsize=(8, 1.6 * n + 0.8), sharex=True, squeeze=False)
+    axes = axes[:, 0]
+    for ax, (_, label, y) in zip(axes, rows, strict=False):
+        ax.plot(result.t, y, lw=0.6)
+        ax.set_ylabel(label, fontsize=8)
+        ax.grid(alpha=0.3)
+    if margin is not None:
+        plot_margin(margin, axes[-1])
+        for ax in axes:
+            for tc in margin.crossings():
+                ax.axvline(tc, color="r", ls="--", lw=0.7)
+    axes[-1].set_xlabel("time [s]")
+    head = title or f"{result.model} under time-varying inputs: status {result.status}"
+    if result.status != "ok" and result.message:
+        head += f" ({result.message})"
+    axes[0].set_title(head, fontsize=9)
+    return _finish(fig, path)

@@ -1,0 +1,124 @@
+"""Instantaneous linear stability margin along a run with time-varying inputs.
+
+At each time t the inputs are frozen at their values p(t) and the model is linearized at its
+straight-rolling equilibrium x*(p(t)): the margin is the largest real part of the eigenvalues
+of f_x(x*, p(t)) [1/s] (> 0: the frozen gear is linearly unstable, the run is beyond the
+boundary). It is a quasi-static measure: it says where the inputs are, not what the
+transient does (a response needs time to grow or decay, docs/simulation.md).
+
+coulomb9's linearization is that of stuck friction (``model.nonlinear9.LINEARIZATION_NOTE``)
+and is not the shimmy boundary; for it the friction-free twin ``nonlinear9`` is linearized
+instead (``LINEARIZATION_TWIN``), and the trace says so in ``note``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+#: model -> the model whose linearization gives its stability margin (same parameter names)
+LINEARIZATION_TWIN = {"coulomb9": "nonlinear9"}
+#: what the margin of a model linearized through its twin means
+TWIN_NOTE = {"coulomb9": "margin of the friction-free nonlinear9 linearization: coulomb9's own "
+                         "(stuck-friction) linearization is not the shimmy boundary"}
+
+
+@dataclass
+class MarginTrace:
+    """Frozen-input margin along a run: ``t`` [k] s, ``max_real`` [k] 1/s, ``frequency_hz`` [k]
+    of the critical eigenvalue, ``ok`` [k] (False where there is no equilibrium: max_real and
+    frequency_hz are NaN there and the figure leaves a gap), ``model`` linearized, ``note``."""
+
+    t: np.ndarray
+    max_real: np.ndarray
+    frequency_hz: np.ndarray
+    ok: np.ndarray
+    model: str
+    note: str = ""
+
+    def crossings(self) -> list[float]:
+        """Times [s] where the margin changes sign (linear interpolation between samples)."""
+        out = []
+        m, t = self.max_real, self.t
+        for i in range(len(t) - 1):
+            if self.ok[i] and self.ok[i + 1] and (m[i] < 0) != (m[i + 1] < 0):
+                out.append(float(t[i] - m[i] * (t[i + 1] - t[i]) / (m[i + 1] - m[i])))
+        return out
+
+    def unstable_time(self) -> float:
+        """Total time [s] with margin > 0 (trapezoid over the samples of sign > 0)."""
+        pos = (self.max_real > 0) & self.ok
+        dt = np.diff(self.t)
+        return float(np.sum(dt * (pos[:-1] & pos[1:])))
+
+    def save(self, path: str | Path) -> Path:
+        """CSV ``t [s], max_real [1/s], frequency [Hz], ok`` with the model and note as comments."""
+        path = Path(path)
+        head = f"# linearized model: {self.model}\n# {self.note}\n" if self.note else \
+            f"# linearized model: {self.model}\n"
+        table = np.column_stack([self.t, self.max_real, self.frequency_hz, self.ok.astype(float)])
+        np.savetxt(path, table, delimiter=",", header="t [s],max_real [1/s],frequency [Hz],ok",
+                   comments="", fmt="%.10g")
+        path.write_text(head + path.read_text())
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> MarginTrace:
+        lines = Path(path).read_text().splitlines()
+        model = lines[0].split(":", 1)[1].strip()
+        note = lines[1][2:] if len(lines) > 1 and lines[1].startswith("# ") else ""
+        skip = 2 + (1 if note else 0)
+        a = np.loadtxt(path, delimiter=",", skiprows=skip, ndmin=2)
+        return cls(a[:, 0], a[:, 1], a[:, 2], a[:, 3] > 0.5, model, note)
+
+    def plot(self, ax=None):
+        from ..figures.input_run_figure import plot_margin
+
+        return plot_margin(self, ax)
+
+
+def linearization_model(model):
+    """(model to linearize, note): ``model`` itself, or its friction-free twin (coulomb9)."""
+    twin = LINEARIZATION_TWIN.get(model.name)
+    if twin is None:
+        return model, ""
+    import nlgshimmy
+
+    return nlgshimmy.load(twin), TWIN_NOTE[model.name]
+
+
+def margin_along(model, p: Sequence[float], inputs, times: Sequence[float] | None = None,
+                 t_end: float | None = None, n: int = 301) -> MarginTrace:
+    """The frozen-input margin of ``model`` at parameters ``p`` with ``inputs`` (an
+    InputSchedule) at ``times`` [s] (default: ``n`` points over [0, t_end] plus every knot)."""
+    from .equilibrium import EquilibriumError, solve_equilibrium
+
+    lin, note = linearization_model(model)
+    if times is None:
+        t_end = inputs.t_end if t_end is None else t_end
+        grid = np.linspace(0.0, t_end, n)
+        times = np.union1d(grid, inputs.t[(inputs.t >= 0) & (inputs.t <= t_end)])
+    times = np.asarray(times, dtype=float)
+    P = inputs.params_at(model, p, times)  # [np, k] in model's order
+    order = [model.param_names.index(name) for name in lin.param_names]
+    re = np.full(times.size, np.nan)
+    freq = np.full(times.size, np.nan)
+    ok = np.zeros(times.size, dtype=bool)
+    x = None
+    for i in range(times.size):
+        pl = P[order, i]
+        try:
+            x = solve_equilibrium(lin, pl, x0=x)
+        except EquilibriumError:
+            try:  # from the model's own guess rather than the previous point's equilibrium
+                x = solve_equilibrium(lin, pl)
+            except EquilibriumError:
+                x = None
+                continue
+        lam = np.linalg.eigvals(lin.jac_x(x, pl))
+        k = int(np.argmax(lam.real))
+        re[i], freq[i], ok[i] = lam[k].real, abs(lam[k].imag) / (2 * np.pi), True
+    return MarginTrace(times, re, freq, ok, lin.name, note)
