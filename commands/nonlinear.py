@@ -38,8 +38,13 @@ MAP_EPILOG = """exit status:
        OUT/partial, run the same command again to resume"""
 
 
-def _add_sim_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--t-end", type=float, default=30.0, help="simulated time [s]")
+#: simulated time [s] when --t-end is not given (the paper's 30 s)
+DEFAULT_T_END = 30.0
+
+
+def _add_sim_args(p: argparse.ArgumentParser, t_end_help: str = "") -> None:
+    p.add_argument("--t-end", type=float, default=None,
+                   help=f"simulated time [s] (default {DEFAULT_T_END:g}{t_end_help})")
     p.add_argument("--psi0", type=float, default=0.02, help="initial torsion psi(0) [rad]")
     p.add_argument("--window", type=float, default=None,
                    help=f"final window for the metrics [s], 0 < window < t_end (default {DEFAULT_WINDOW:g}, "
@@ -78,6 +83,8 @@ def sim_options_from_args(args: argparse.Namespace, record: str = "window"):
     from ..analysis.nonlinear.metrics import MetricOptions
     from ..analysis.nonlinear.simulate import SimulationOptions
 
+    if args.t_end is None:
+        args.t_end = DEFAULT_T_END
     window = metrics_window(args.t_end, args.window)
     try:
         sim = SimulationOptions(t_end=args.t_end, psi0=args.psi0, window=window,
@@ -118,12 +125,15 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     from ..analysis.nonlinear.simulate import MemoryLimitError, check_memory, simulate
 
-    check_no_set_of(args.assignments, {"V": "--velocity", "Fz": "--fz"})
     if not (args.max_memory > 0 and math.isfinite(args.max_memory)):
         raise UsageError(f"--max-memory {args.max_memory:g} MB is outside its valid range (0, inf) MB")
+    inputs = _inputs_from_args(args)
+    set_by = ({n: "--inputs" for n in inputs.names} if inputs is not None
+              else {"V": "--velocity", "Fz": "--fz"})
+    check_no_set_of(args.assignments, set_by)
     model = nlgshimmy.load(args.model)
-    overrides = [f"V={args.velocity}", f"Fz={args.fz}"]
-    args.assignments = [*args.assignments, *overrides]
+    if inputs is None:
+        args.assignments = [*args.assignments, f"V={args.velocity}", f"Fz={args.fz}"]
     pset, p = params_from_args(args, model)
     sim, met = sim_options_from_args(args, record="full")
     try:
@@ -131,21 +141,32 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     except MemoryLimitError as exc:
         raise UsageError(str(exc).replace("max_memory", "--max-memory").replace("t_end", "--t-end")) from None
     out = output_folder(args.out)
-    result = simulate(model, p, sim, max_memory=args.max_memory * 1e6, progress=not args.no_progress)
+    try:
+        result = simulate(model, p, sim, inputs=inputs, max_memory=args.max_memory * 1e6,
+                          progress=not args.no_progress)
+    except ValueError as exc:  # inputs that do not fit the model (names, ranges)
+        raise UsageError(str(exc)) from None
     written = [result.save(out / f"history.{args.format}")]
     plot = out / "history.png"
     if result.t.size > 1:  # a run that did not start (no equilibrium) has nothing to draw
-        result.plot(plot)
+        if inputs is None:
+            result.plot(plot)
+        else:
+            written.append(_plot_input_run(model, p, inputs, result, out, sim.t_end))
         written.append(plot)
     else:
         plot.unlink(missing_ok=True)  # never leave an older run's plot next to this result
     m = result.metrics(met)
-    summary = {"model": model.name, "model_hash": model.hash, "V": args.velocity, "Fz": args.fz,
+    pv = dict(zip(model.param_names, result.p, strict=True))
+    where = (f"inputs {args.inputs} (t = 0: V={pv['V']:g} m/s, Fz={pv['Fz']:g} N)" if inputs is not None
+             else f"V={args.velocity:g} m/s Fz={args.fz:g} N")
+    summary = {"model": model.name, "model_hash": model.hash, "V": pv["V"], "Fz": pv["Fz"],
+               **({"inputs": str(args.inputs)} if inputs is not None else {}),
                "status": result.status, "message": result.message, "t_stop": result.t_stop,
                **asdict(m)}
     (out / "metrics.json").write_text(json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n")
     written.append(out / "metrics.json")
-    print(f"{model.name} V={args.velocity:g} m/s Fz={args.fz:g} N: {result.status}"
+    print(f"{model.name} {where}: {result.status}"
           f"{' (' + result.message + ')' if result.message else ''}; {m.classification}, "
           f"psi_amp={m.psi_amp:.4g} rad, delta_amp={m.delta_amp:.4g} rad, "
           f"delta*={m.delta_star_amp:.4g} m, f={m.frequency:.4g} Hz")
@@ -154,6 +175,46 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         print(f"nlgshimmy simulate: run failed at t = {result.t_stop:g} s: {result.message}", file=sys.stderr)
         return 1
     return 0
+
+
+def _inputs_from_args(args: argparse.Namespace):
+    """The InputSchedule of ``--inputs`` (None without it); checks --velocity/--fz and sets the
+    default --t-end to the file's last time."""
+    from ..analysis.nonlinear.inputs import InputError, InputSchedule
+
+    if args.inputs is None:
+        missing = [o for o, v in (("--velocity", args.velocity), ("--fz", args.fz)) if v is None]
+        if missing:
+            raise UsageError(f"give {' and '.join(missing)} (step inputs) or --inputs FILE.csv "
+                             f"(time-varying inputs)")
+        return None
+    given = [o for o, v in (("--velocity", args.velocity), ("--fz", args.fz)) if v is not None]
+    if given:
+        raise UsageError(f"{' and '.join(given)} {'conflict' if len(given) > 1 else 'conflicts'} with "
+                         f"--inputs, which gives V and Fz over time")
+    try:
+        inputs = InputSchedule.from_csv(args.inputs)
+    except InputError as exc:
+        raise UsageError(str(exc)) from None
+    if args.t_end is None:
+        if not inputs.t_end > 0:
+            raise UsageError(f"--inputs {args.inputs}: the last time t = {inputs.t_end:g} s must be > 0 "
+                             f"(runs start at t = 0)")
+        args.t_end = inputs.t_end
+    return inputs
+
+
+def _plot_input_run(model, p, inputs, result, out: Path, t_end: float) -> Path:
+    """history.png (response, inputs, margin) and margin.csv of a run under time-varying inputs."""
+    from ..analysis.figures.input_run_figure import plot_input_run
+    from ..analysis.linear.margin import margin_along
+
+    margin = margin_along(model, p, inputs, t_end=t_end)
+    plot_input_run(result, margin, out / "history.png")
+    crossings = ", ".join(f"{t:.3g}" for t in margin.crossings()) or "none"
+    print(f"frozen-input margin ({margin.model} linearization): zero crossings at t = {crossings} s; "
+          f"linearly unstable for {margin.unstable_time():.3g} s of {t_end:g} s")
+    return margin.save(out / "margin.csv")
 
 
 def _cmd_map(args: argparse.Namespace) -> int:
@@ -255,10 +316,13 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 def register(sub) -> None:
     p = add_parser(sub, "simulate", help="one nonlinear time simulation (paper protocol) with metrics",
                        description="One nonlinear time simulation with metrics (time history, "
-                       "metrics.json, history.png).")
+                       "metrics.json, history.png; with --inputs also margin.csv).")
     p.add_argument("--model", required=True, help=MODEL_HELP)
-    p.add_argument("--velocity", type=float, required=True, help="forward velocity V [m/s]")
-    p.add_argument("--fz", type=float, required=True, help="vertical force Fz [N]")
+    p.add_argument("--velocity", type=float, default=None, help="forward velocity V [m/s] (a step)")
+    p.add_argument("--fz", type=float, default=None, help="vertical force Fz [N] (a step)")
+    p.add_argument("--inputs", metavar="FILE.csv", default=None,
+                   help="time-varying inputs instead of --velocity/--fz: columns t [s], V [m/s], Fz [N] "
+                        "(piecewise-linear; see docs/simulation.md)")
     p.add_argument("--format", choices=("csv", "nc"), default="csv", help="time-history file format")
     p.add_argument("--max-memory", type=float, default=DEFAULT_MAX_MEMORY_MB, metavar="MB",
                    help=f"refuse a run whose history (1 kHz samples x (time, states, outputs) x 8 B) "
@@ -266,7 +330,7 @@ def register(sub) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar on long runs")
     p.add_argument("--out", required=True, help="output folder")
     add_param_args(p)
-    _add_sim_args(p)
+    _add_sim_args(p, ", or the last time of --inputs")
     p.set_defaults(func=_cmd_simulate)
 
     p = add_parser(sub, "map", help="nonlinear shimmy map over (V, Fz), resumable, parallel",
