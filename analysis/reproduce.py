@@ -164,7 +164,7 @@ class Reproducer:
                             (also, f"linearization of {also}")):
             if name:
                 m = self.model(name)
-                out[label] = (V, stability_boundary(m, V, p=m.param_vector()).critical())
+                out[label] = (V, stability_boundary(m, V, p=m.param_vector(self.pset("case2"))).critical())
         return out
 
     def points(self, cases: list[str]) -> dict:
@@ -304,6 +304,36 @@ def _fig14_bottom(r: Reproducer, pts: dict, cases: list[str]) -> None:
           f"the points of Fig. 14 top: {r.points_text(r.points(cases), cases)}")
 
 
+def _fig_rollout(r: Reproducer) -> None:
+    """A landing roll-out under time-varying inputs (the shipped synthetic example) for Cases
+    2 and 4, with the frozen-input linear margin under each response."""
+    from dataclasses import replace
+
+    from .figures.input_run_figure import plot_input_run
+    from .linear.margin import margin_along
+    from .nonlinear.inputs import ROLLOUT_EXAMPLE, InputSchedule
+
+    inputs = InputSchedule.from_csv(ROLLOUT_EXAMPLE)
+    sim = replace(r.s.sim, t_end=inputs.t_end, record="full")
+    files, notes = [], []
+    for case in ("case2", "case4"):
+        name, _ = CASES[case]
+        model, p = r.model(name), r.params(case)
+        res = simulate(model, p, sim, inputs=inputs)
+        margin = margin_along(model, p, inputs, t_end=sim.t_end)
+        path = r.out / f"rollout_{case}.png"
+        plot_input_run(res, margin, path, title=f"Landing roll-out, {case} ({name}): status {res.status}")
+        files.append(path)
+        crossings = ", ".join(f"{t:.3g}" for t in margin.crossings()) or "none"
+        notes.append(f"{case}: status {res.status}, final-window psi_amp {res.metrics().psi_amp:.3g} rad, "
+                     f"margin ({margin.model} linearization) crosses zero at t = {crossings} s")
+    r.add("Landing roll-out: response under time-varying inputs and the frozen-input linear margin", files,
+          f"nlgshimmy simulate --model nonlinear5|coulomb9 {r.params_text('case4')} --inputs "
+          f"{ROLLOUT_EXAMPLE.name} --out DIR",
+          f"synthetic roll-out model/data/{ROLLOUT_EXAMPLE.name} (docs/simulation.md, 'Time-varying "
+          f"inputs'), t_end {sim.t_end:g} s; " + "; ".join(notes))
+
+
 def _fig15(r: Reproducer) -> None:
     from .figures.nonlinear_figures import plot_region_boundaries
 
@@ -385,6 +415,8 @@ def reproduce(out_dir: str | Path, quick: bool = False, workers: int = 2, schedu
             _fig14_bottom(r, pts, fig14)
         with prog.stage(STAGES[7]):
             _fig15(r)
+        with prog.stage(STAGES[8]):
+            _fig_rollout(r)
     finally:
         prog.close()
     return write_index(r, time.perf_counter() - t0)
@@ -398,7 +430,8 @@ STAGES = ("build models (derive and compile what is stale)",
           "Fig. 12: linear boundary and time histories, case 2",
           "Fig. 13: map case 3 (nonlinear9) and time histories",
           "Fig. 14: map case 4 (coulomb9), time histories, case 3 vs case 4",
-          "Fig. 15: maps case 4a, 4b, 4c (coulomb9)")
+          "Fig. 15: maps case 4a, 4b, 4c (coulomb9)",
+          "Landing roll-out: cases 2 and 4 under time-varying inputs, frozen-input margin")
 
 
 def _stage_costs(s: ReproduceSettings, quick: bool) -> dict[str, float]:
@@ -415,5 +448,6 @@ def _stage_costs(s: ReproduceSettings, quick: bool) -> dict[str, float]:
              hist * c5,
              n_map * c9 + MAP_COST + hist * c9,
              n_map * c4 + MAP_COST + hist * c4 + hist * (c9 + c4),
-             3 * (n_map * c4 + MAP_COST))
+             3 * (n_map * c4 + MAP_COST),
+             HISTORY_COST * (c5 + c4) + HISTORY_COST * (c5 + c9))  # two runs and their margins
     return dict(zip(STAGES, costs, strict=True))

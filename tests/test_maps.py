@@ -280,15 +280,17 @@ def test_reproduce_writes_every_figure_and_an_index(tmp_path, capsys):
         assert f"[{k}/{len(STAGES)}] {label}" in err
     for bar in ("map case 2 (nonlinear5)", "map case 3 (nonlinear9)", "map case 4 (coulomb9)",
                 "map case 4a (coulomb9)", "map case 4b (coulomb9)", "map case 4c (coulomb9)",
-                "Fig. 7 line, case 3 (nonlinear9)", "reproduce, stage 8/8", "done in"):
+                "Fig. 7 line, case 3 (nonlinear9)", f"reproduce, stage {len(STAGES)}/{len(STAGES)}",
+                "done in"):
         assert bar in err, bar
     text = index.read_text()
     assert "nlgshimmy friction-figure --out DIR" in text and "python -c" not in text
     assert "grid resolution" in text and "V = 55 m/s, Fz = 95 kN" in text
-    for fig in ("Fig. 5", "Fig. 7", "Fig. 11", "Fig. 12", "Fig. 13", "Fig. 14", "Fig. 15"):
+    for fig in ("Fig. 5", "Fig. 7", "Fig. 11", "Fig. 12", "Fig. 13", "Fig. 14", "Fig. 15",
+                "Landing roll-out"):
         assert fig in text
     for png in ("fig07_amplitude_vs_V", "fig11_case2_amplitudes", "fig12_boundaries", "fig13_histories",
-                "fig14_bottom_pointB", "fig15_friction_subcases"):
+                "fig14_bottom_pointB", "fig15_friction_subcases", "rollout_case2", "rollout_case4"):
         assert (tmp_path / f"{png}.png").exists() and f"({png}.png)" in text
     assert (tmp_path / "maps" / "case4a" / "map.nc").exists()
     assert "deepest" not in text and text.count("given by --points") >= 4  # Figs 12-14 + 14 bottom
