@@ -80,7 +80,7 @@ def test_shipped_rollout_is_made_by_its_generator():
     assert Fz[6] > 2 * Fz[0]  # lift falls, braking transfers load to the nose gear
 
 
-def test_margin_equals_the_eigenvalues_at_frozen_inputs(compiled):
+def test_margin_equals_the_eigenvalues_at_frozen_inputs(compiled, tmp_path):
     m = compiled("nonlinear5")
     s = InputSchedule(np.array([0.0, 10.0]), ("V", "Fz"), np.array([[20.0, 3e4], [60.0, 1.2e5]]))
     tr = margin_along(m, m.param_vector(), s, times=[0.0, 5.0, 10.0])
@@ -90,13 +90,17 @@ def test_margin_equals_the_eigenvalues_at_frozen_inputs(compiled):
     assert tr.model == "nonlinear5" and tr.max_real[0] < 0 < tr.max_real[-1]
     (tc,) = tr.crossings()
     assert 0.0 < tc < 10.0
+    back = type(tr).load(tr.save(tmp_path / "margin.csv"))
+    np.testing.assert_allclose(back.max_real, tr.max_real, rtol=1e-9)
+    assert back.model == tr.model and back.ok.all()
 
 
-def test_coulomb9_margin_is_the_friction_free_linearization(compiled):
+def test_coulomb9_margin_is_the_friction_free_linearization(compiled, tmp_path):
     c9, n9 = compiled("coulomb9"), compiled("nonlinear9")
     s = InputSchedule.constant(("V", "Fz"), (50.0, 1.5e5), 1.0)
     tr = margin_along(c9, c9.param_vector(), s, times=[0.5])
     assert tr.model == "nonlinear9" and "friction-free" in tr.note
+    assert "friction-free" in type(tr).load(tr.save(tmp_path / "m.csv")).note
     ref = modal_analysis(n9, n9.param_vector(V=50.0, Fz=1.5e5)).critical()["real"]
     assert tr.max_real[0] == pytest.approx(ref, rel=1e-9)
 
