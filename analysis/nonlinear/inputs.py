@@ -273,6 +273,8 @@ def _parse_header(path: Path, header: list[str], specs: dict | None) -> tuple[li
 
 # --- exact piecewise-linear integration -------------------------------------------------------
 _PIECE_INTEGRATORS: dict = {}
+#: cached piece integrators (~6 ms to build each); a file with irregular knots needs one per piece
+MAX_CACHED_PIECES = 256
 
 
 def _piece_integrator(model, rel_grid: np.ndarray, opts):
@@ -282,6 +284,8 @@ def _piece_integrator(model, rel_grid: np.ndarray, opts):
     key = (model.hash, str(model.library_path), np.round(rel_grid, 12).tobytes(), opts.method,
            opts.reltol, opts.abstol, opts.max_steps)
     if key not in _PIECE_INTEGRATORS:
+        if len(_PIECE_INTEGRATORS) >= MAX_CACHED_PIECES:
+            _PIECE_INTEGRATORS.clear()
         n = model.n_params
         tau = ca.MX.sym("tau")
         x = ca.MX.sym("x", model.n_states)
