@@ -324,9 +324,9 @@ def _fig_rollout(r: Reproducer) -> None:
         path = r.out / f"rollout_{case}.png"
         plot_input_run(res, margin, path, title=f"Landing roll-out, {case} ({name}): status {res.status}")
         files.append(path)
-        crossings = ", ".join(f"{t:.3g}" for t in margin.crossings()) or "none"
-        notes.append(f"{case}: status {res.status}, final-window psi_amp {res.metrics().psi_amp:.3g} rad, "
-                     f"margin ({margin.model} linearization) crosses zero at t = {crossings} s")
+        psi = f"final-window psi_amp {res.metrics().psi_amp:.3g} rad" if res.status == "ok" else \
+            f"stopped at t = {res.t_stop:g} s ({res.message})"
+        notes.append(f"{case}: status {res.status}, {psi}, {margin.describe()}")
     r.add("Landing roll-out: response under time-varying inputs and the frozen-input linear margin", files,
           f"nlgshimmy simulate --model nonlinear5|coulomb9 {r.params_text('case4')} --inputs "
           f"{ROLLOUT_EXAMPLE.name} --out DIR",

@@ -211,9 +211,7 @@ def _plot_input_run(model, p, inputs, result, out: Path, t_end: float) -> Path:
 
     margin = margin_along(model, p, inputs, t_end=t_end)
     plot_input_run(result, margin, out / "history.png")
-    crossings = ", ".join(f"{t:.3g}" for t in margin.crossings()) or "none"
-    print(f"frozen-input margin ({margin.model} linearization): zero crossings at t = {crossings} s; "
-          f"linearly unstable for {margin.unstable_time():.3g} s of {t_end:g} s")
+    print(margin.describe())
     return margin.save(out / "margin.csv")
 
 

@@ -48,6 +48,19 @@ class MarginTrace:
                 out.append(float(t[i] - m[i] * (t[i + 1] - t[i]) / (m[i + 1] - m[i])))
         return out
 
+    def describe(self) -> str:
+        """One line: where the margin crosses zero, or its sign throughout, and the unstable time."""
+        cross = self.crossings()
+        span = f"{self.t[0]:g}-{self.t[-1]:g} s"
+        if cross:
+            where = "crosses zero at t = " + ", ".join(f"{t:.3g}" for t in cross) + " s"
+        elif np.all(self.max_real[self.ok] > 0):
+            where = f"positive (linearly unstable) over all of {span}"
+        else:
+            where = f"negative (linearly stable) over all of {span}"
+        return (f"frozen-input margin ({self.model} linearization) {where}; linearly unstable for "
+                f"{self.unstable_time():.3g} s")
+
     def unstable_time(self) -> float:
         """Total time [s] with margin > 0 (trapezoid over the samples of sign > 0)."""
         pos = (self.max_real > 0) & self.ok
