@@ -329,9 +329,9 @@ def _fig_rollout(r: Reproducer) -> None:
         notes.append(f"{case}: status {res.status}, {psi}, {margin.describe()}")
     r.add("Landing roll-out: response under time-varying inputs and the frozen-input linear margin", files,
           f"nlgshimmy simulate --model nonlinear5|coulomb9 {r.params_text('case4')} --inputs "
-          f"{ROLLOUT_EXAMPLE.name} --out DIR",
-          f"synthetic roll-out model/data/{ROLLOUT_EXAMPLE.name} (docs/simulation.md, 'Time-varying "
-          f"inputs'), t_end {sim.t_end:g} s; " + "; ".join(notes))
+          f"model/data/{ROLLOUT_EXAMPLE.name} --out DIR",
+          f"synthetic roll-out model/data/{ROLLOUT_EXAMPLE.name} of the nlgshimmy package "
+          f"(docs/simulation.md, 'Time-varying inputs'), t_end {sim.t_end:g} s; " + "; ".join(notes))
 
 
 def _fig15(r: Reproducer) -> None:
