@@ -272,7 +272,6 @@ def _parse_header(path: Path, header: list[str], specs: dict | None) -> tuple[li
 
 
 # --- exact piecewise-linear integration -------------------------------------------------------
-_PIECE_INTEGRATORS: dict = {}
 #: cached piece integrators (~6 ms to build each); a file with irregular knots needs one per piece
 MAX_CACHED_PIECES = 256
 
@@ -281,11 +280,14 @@ def _piece_integrator(model, rel_grid: np.ndarray, opts):
     """CVODES over (0, rel_grid[-1]] with p(tau) = q[:np] + tau q[np:] (tau from the piece start)."""
     import casadi as ca
 
+    from .simulate import _cache  # per-thread, like the step-input integrators
+
+    cache = _cache("piece_integrators")
     key = (model.hash, str(model.library_path), np.round(rel_grid, 12).tobytes(), opts.method,
            opts.reltol, opts.abstol, opts.max_steps)
-    if key not in _PIECE_INTEGRATORS:
-        if len(_PIECE_INTEGRATORS) >= MAX_CACHED_PIECES:
-            _PIECE_INTEGRATORS.clear()
+    if key not in cache:
+        if len(cache) >= MAX_CACHED_PIECES:
+            cache.clear()
         n = model.n_params
         tau = ca.MX.sym("tau")
         x = ca.MX.sym("x", model.n_states)
@@ -294,10 +296,9 @@ def _piece_integrator(model, rel_grid: np.ndarray, opts):
         ode = model.casadi_function("dae")(tau, x, empty, q[:n] + tau * q[n:], empty)[0]
         cv = {"reltol": opts.reltol, "abstol": opts.abstol, "max_num_steps": opts.max_steps,
               "linear_multistep_method": opts.method}
-        _PIECE_INTEGRATORS[key] = ca.integrator("shimmy_ramp", "cvodes",
-                                                {"t": tau, "x": x, "p": q, "ode": ode}, 0.0,
-                                                list(rel_grid), cv)
-    return _PIECE_INTEGRATORS[key]
+        cache[key] = ca.integrator("shimmy_ramp", "cvodes", {"t": tau, "x": x, "p": q, "ode": ode},
+                                   0.0, list(rel_grid), cv)
+    return cache[key]
 
 
 class ScheduleStepper:
