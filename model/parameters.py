@@ -265,7 +265,7 @@ def load_parameter_set(name_or_path: str | Path, _depth: int = 0) -> ParameterSe
         raise ParameterError("parameter file 'base' chain is too deep (cycle?)")
     text = str(name_or_path)
     path = Path(text)
-    if not (path.suffix == ".toml" or path.is_file()):  # a folder of that name is not a set
+    if not (path.suffix == ".toml" or path.exists()):
         path = PARAMS_DIR / f"{text}.toml"
         if not path.exists():
             raise ParameterError(
