@@ -44,7 +44,7 @@ DEFAULT_T_END = 30.0
 
 def _add_sim_args(p: argparse.ArgumentParser, t_end_help: str = "") -> None:
     p.add_argument("--t-end", type=float, default=None,
-                   help=f"simulated time [s] (default {DEFAULT_T_END:g}{t_end_help})")
+                   help=f"simulated time [s] (default: {DEFAULT_T_END!r}{t_end_help})")
     p.add_argument("--psi0", type=float, default=0.02, help="initial torsion psi(0) [rad]")
     p.add_argument("--window", type=float, default=None,
                    help=f"final window for the metrics [s], 0 < window < t_end (default {DEFAULT_WINDOW:g}, "

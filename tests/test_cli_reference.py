@@ -68,8 +68,9 @@ def _help(*command) -> str:
 
 @pytest.mark.parametrize("command,expected", [
     ("simulate", ["--rtol RTOL           CVODES relative tolerance (default: 1e-06)",
-                  "(default: 1e-08)", "(default: 0.01)", "(default: csv)", "(default: 30.0)"]),
-    ("map", ["(default: 1e-06)", "(default: 2)", "(default: 10.0)"]),
+                  "(default: 1e-08)", "(default: 0.01)", "(default: csv)",
+                  "(default: 30.0, or the last time of --inputs)"]),
+    ("map", ["(default: 1e-06)", "(default: 2)", "(default: 10.0)", "(default: 30.0)"]),
     ("boundary", ["(default: V)", "(default: 1e-06)", "(default: 41)"]),
     ("params", ["(default: text)"]),
     ("charts", ["(default: linear5)"]),
