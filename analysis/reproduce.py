@@ -143,10 +143,14 @@ class Reproducer:
                                        on_points=lambda n: self.advance(n, name))
         return self._maps[case]
 
+    def start_text(self) -> str:
+        """The ``--start`` option of the commands (empty for the default, the paper's start)."""
+        return "" if self.s.sim.start == "paper" else f" --start {self.s.sim.start}"
+
     def map_command(self, case: str) -> str:
         name, _ = CASES[case]
         return (f"nlgshimmy map --model {name} {self.params_text(case)} --v-range {_range(self.s.v_grid)} "
-                f"--fz-range {_range(self.s.fz_grid)} --out DIR/maps/{case}")
+                f"--fz-range {_range(self.s.fz_grid)}{self.start_text()} --out DIR/maps/{case}")
 
     def add(self, figure: str, files: list[Path], command: str, settings: str) -> None:
         rel = [str(Path(f).resolve().relative_to(self.out.resolve())) for f in files]
@@ -277,7 +281,7 @@ def _boundary_figure(r: Reproducer, fig: str, cases: list[str], hist_case: str, 
         files.append(bottom)
     r.add(f"{title}", files, " ; ".join(r.map_command(c) for c in cases) +
           f" ; nlgshimmy simulate --model {CASES[hist_case][0]} {r.params_text(hist_case)} --velocity V "
-          "--fz FZ --out DIR",
+          f"--fz FZ{r.start_text()} --out DIR",
           f"{_sim_text(r.s)}; {r.points_text(r.points(cases), cases)}; time histories: {hist_case}; "
           "linear boundary: linear5 eigenvalues"
           + (f" and the linearization of {linearize} (its moment arms are the exact kinematic ones, "
@@ -300,7 +304,7 @@ def _fig14_bottom(r: Reproducer, pts: dict, cases: list[str]) -> None:
         files.append(path)
     r.add(f"Fig. 14 bottom: rotational response of Case 3 vs Case 4 at points {', '.join(pts) or '(none)'}",
           files, f"nlgshimmy simulate --model nonlinear9|coulomb9 {r.params_text('case4')} --velocity V "
-          "--fz FZ --out DIR",
+          f"--fz FZ{r.start_text()} --out DIR",
           f"the points of Fig. 14 top: {r.points_text(r.points(cases), cases)}")
 
 
@@ -317,7 +321,7 @@ def _fig15(r: Reproducer) -> None:
 def _sim_text(s: ReproduceSettings) -> str:
     o = s.sim
     return (f"V {_range(s.v_grid)} m/s x Fz {_range(s.fz_grid)} N; t_end {o.t_end:g} s, psi0 {o.psi0:g} "
-            f"rad, window {o.window:g} s, CVODES {o.method} rtol {o.reltol:g} atol {o.abstol:g}")
+            f"rad, 9th-order start {o.start!r}, window {o.window:g} s, CVODES {o.method} rtol {o.reltol:g} atol {o.abstol:g}")
 
 
 def write_index(r: Reproducer, elapsed: float) -> Path:
@@ -347,7 +351,7 @@ def write_index(r: Reproducer, elapsed: float) -> Path:
 def reproduce(out_dir: str | Path, quick: bool = False, workers: int = 2, scheduler: str | None = None,
               progress: bool = True, points: dict | None = None,
               settings: ReproduceSettings | None = None, base=None,
-              base_ref: str = DEFAULT_BASE) -> Path:
+              base_ref: str = DEFAULT_BASE, start: str | None = None) -> Path:
     """Make every figure into ``out_dir``; returns the index page's path.
 
     ``base`` (a ParameterSet of the nlg family, default Table 1) is the gear every case
@@ -362,6 +366,10 @@ def reproduce(out_dir: str | Path, quick: bool = False, workers: int = 2, schedu
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     s = settings or (ReproduceSettings.quick() if quick else ReproduceSettings())
+    if start is not None:  # the 9th-order runs' initial state ("paper" or "static")
+        from dataclasses import replace
+
+        s = replace(s, sim=replace(s.sim, start=start))
     r = Reproducer(out, s, workers, scheduler, progress, points, base, base_ref)
     prog = r.prog = StageProgress(_stage_costs(s, quick), bar=progress)
     try:

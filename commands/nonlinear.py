@@ -41,6 +41,7 @@ MAP_EPILOG = """exit status:
 def _add_sim_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--t-end", type=float, default=30.0, help="simulated time [s]")
     p.add_argument("--psi0", type=float, default=0.02, help="initial torsion psi(0) [rad]")
+    _add_start_arg(p)
     p.add_argument("--window", type=float, default=None,
                    help=f"final window for the metrics [s], 0 < window < t_end (default {DEFAULT_WINDOW:g}, "
                         f"or t_end/3 if --t-end <= {DEFAULT_WINDOW:g})")
@@ -53,6 +54,13 @@ def _add_sim_args(p: argparse.ArgumentParser) -> None:
                    help="psi_amp >= ratio * delta_amp is 'rotational-dominant'")
     p.add_argument("--growth-tol", type=float, default=0.01,
                    help="a small response growing faster than this is 'growing', not stable [1/s]")
+
+
+def _add_start_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--start", choices=("paper", "static"), default="paper",
+                   help="initial state of the models with a stroke: 'paper' (default: strut extended, "
+                        "tyre unloaded, V and Fz as steps at t = 0) or 'static' (static equilibrium); "
+                        "5th-order models always start at the static equilibrium")
 
 
 def metrics_window(t_end: float, window: float | None) -> float:
@@ -80,7 +88,7 @@ def sim_options_from_args(args: argparse.Namespace, record: str = "window"):
 
     window = metrics_window(args.t_end, args.window)
     try:
-        sim = SimulationOptions(t_end=args.t_end, psi0=args.psi0, window=window,
+        sim = SimulationOptions(t_end=args.t_end, psi0=args.psi0, start=args.start, window=window,
                                 method=args.method, reltol=args.rtol, abstol=args.atol, record=record)
         met = MetricOptions(stable_amplitude=args.stable_amplitude, dominance_ratio=args.dominance_ratio,
                             growth_tol=args.growth_tol)
@@ -116,6 +124,7 @@ def check_no_set_of(assignments: list[str], options: dict[str, str]) -> None:
 def _cmd_simulate(args: argparse.Namespace) -> int:
     import nlgshimmy
 
+    from ..analysis.nonlinear.metrics import STROKE_RATE_TOL, stroke_settled
     from ..analysis.nonlinear.simulate import MemoryLimitError, check_memory, simulate
 
     check_no_set_of(args.assignments, {"V": "--velocity", "Fz": "--fz"})
@@ -149,6 +158,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
           f"{' (' + result.message + ')' if result.message else ''}; {m.classification}, "
           f"psi_amp={m.psi_amp:.4g} rad, delta_amp={m.delta_amp:.4g} rad, "
           f"delta*={m.delta_star_amp:.4g} m, f={m.frequency:.4g} Hz")
+    if not stroke_settled(m):
+        print(f"note: the stroke is still moving in the metrics window (mean stroke rate "
+              f"{m.eta_rate:.3g} m/s, more than {STROKE_RATE_TOL:g} m/s): lengthen --t-end", file=sys.stderr)
     print(f"wrote {', '.join(str(f) for f in written)}")
     if result.status == "failed":
         print(f"nlgshimmy simulate: run failed at t = {result.t_stop:g} s: {result.message}", file=sys.stderr)
@@ -245,7 +257,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     try:
         index = reproduce(args.out, quick=args.quick, workers=args.workers, scheduler=args.scheduler,
                           progress=not args.no_progress, points=parse_points(args.points),
-                          base=base, base_ref=ref)
+                          base=base, base_ref=ref, start=args.start)
     except (MapError, SchedulerError, FolderBusy) as exc:
         raise UsageError(str(exc)) from None
     print(f"wrote {index}")
@@ -294,6 +306,7 @@ def register(sub) -> None:
     p.add_argument("--scheduler", metavar="ADDRESS", default=None, help="dask.distributed scheduler")
     p.add_argument("--points", default=None, metavar="A=V:FZ,...",
                    help="points for the time histories instead of the automatic A, B, C")
+    _add_start_arg(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     add_param_args(p)
     p.set_defaults(func=_cmd_reproduce)

@@ -16,6 +16,8 @@ REGISTRY: dict[str, str] = {
     "somieski1997": "somieski:build",
     "nonlinear9": "nonlinear9:build_nonlinear9",
     "coulomb9": "nonlinear9:build_coulomb9",
+    "nonlinear9_contact": "nonlinear9:build_nonlinear9_contact",
+    "coulomb9_contact": "nonlinear9:build_coulomb9_contact",
 }
 
 _cache: dict = {}

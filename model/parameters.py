@@ -125,6 +125,11 @@ NLG_SPECS: tuple[ParameterSpec, ...] = (
        **_POS),
     _p("k_topout", "stiffness of the top-out stop (strut fully extended, eta < 0)", "N/m",
        **_POS),
+    # airframe-loaded 9th-order models (nonlinear9 / coulomb9): not in the seed either
+    _p("airframe_mass_ratio", "airframe mass heaving with P_T, in units of Fz / g "
+       "(1: the mass whose weight is the nose-gear load Fz)", "-", lo=0.0, hi=100.0, lo_open=True),
+    _p("axial_friction", "share of the axial bearing friction F_a of eq. (15) applied to the "
+       "stroke (0: the paper's Case 4, torque only; 1: full eq. 15)", "-", lo=0.0, hi=1.0),
 )
 
 #: Somieski (1997) 3rd-order nose-gear model, in his sign convention.

@@ -108,6 +108,13 @@ def coulomb_torque(psi_dot, eta_dot, N, mu, F_s, r_p, v_eps) -> sp.Expr:
     )
 
 
+def axial_friction_force(psi_dot, eta_dot, N, mu, F_s, r_p, v_eps) -> sp.Expr:
+    """Axial component F_a of the bearing friction, eq. (15), on the piston [N]:
+    -(mu N + F_s) eta_dot / sqrt(r_p^2 psi_dot^2 + eta_dot^2 + v_eps^2), regularized like
+    :func:`coulomb_torque`; it opposes the stroke rate (F_a * eta_dot <= 0 for mu N + F_s >= 0)."""
+    return -(mu * N + F_s) * eta_dot / sp.sqrt(r_p**2 * psi_dot**2 + eta_dot**2 + v_eps**2)
+
+
 def smooth_norm(x, y, eps) -> sp.Expr:
     """sqrt(x^2 + y^2 + eps^2) - eps: >= 0, smooth, within eps of the Euclidean norm."""
     return sp.sqrt(x**2 + y**2 + eps**2) - eps

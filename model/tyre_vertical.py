@@ -105,3 +105,21 @@ def deflection_expr(Fz: sp.Expr, tyre_scale: sp.Expr, curve: TyreCurve | None = 
     k1, k2 = sp.Float(curve.k1, 17), sp.Float(curve.k2, 17)
     f = Fz / tyre_scale
     return 2 * f / (k1 + sp.sqrt(k1**2 + 4 * k2 * f))
+
+
+def force_expr(d_t: sp.Expr, tyre_scale: sp.Expr, curve: TyreCurve | None = None) -> sp.Expr:
+    """Vertical tyre force [N] at the (dynamic) deflection d_t [m]: the fitted curve scaled by
+    ``tyre_scale``, zero when the tyre is off the ground (d_t <= 0; continuous, C^0 there)."""
+    curve = curve if curve is not None else read_curve()
+    k1, k2 = sp.Float(curve.k1, 17), sp.Float(curve.k2, 17)
+    dp = sp.Max(d_t, 0)
+    return tyre_scale * (k1 * dp + k2 * dp**2)
+
+
+def energy_expr(d_t: sp.Expr, tyre_scale: sp.Expr, curve: TyreCurve | None = None) -> sp.Expr:
+    """Strain energy of the vertical tyre spring [J], the integral of :func:`force_expr` over
+    the deflection from 0 (zero off the ground)."""
+    curve = curve if curve is not None else read_curve()
+    k1, k2 = sp.Float(curve.k1, 17), sp.Float(curve.k2, 17)
+    dp = sp.Max(d_t, 0)
+    return tyre_scale * (k1 * dp**2 / 2 + k2 * dp**3 / 3)

@@ -13,6 +13,9 @@ Definitions (``docs/simulation.md``), all over the final window of a run (defaul
   time over the window (negative: still decaying, ~0: limit cycle, positive: still growing);
   NaN below ``noise_factor`` times the run's absolute tolerance (a fully decayed response
   at the integrator's atol has a growth rate of random sign);
+* mean stroke rate ``eta_rate`` [m/s]: least-squares slope of eta over the window; the
+  stroke has plateaued (the window lies after the compression of a step start) when
+  ``|eta_rate| <= STROKE_RATE_TOL`` (:func:`stroke_settled`);
 * class: ``growing`` if both amplitudes are below ``stable_amplitude`` but the response is
   still growing (growth rate > ``growth_tol``): an unstable equilibrium whose limit cycle was
   not reached within t_end, which must not be called stable; ``stable`` if psi and delta
@@ -43,10 +46,10 @@ NO_SHIMMY = ("stable", "decaying")
 DECAY_PEAK_FACTOR = 1.1
 #: metric names in the order of :meth:`ResponseMetrics.values`
 METRIC_NAMES = ("psi_amp", "delta_amp", "delta_star_amp", "beta_amp", "beta_star_amp",
-                "eta_amp", "eta_mean", "frequency", "growth_rate")
+                "eta_amp", "eta_mean", "frequency", "growth_rate", "eta_rate")
 METRIC_UNITS = {"psi_amp": "rad", "delta_amp": "rad", "delta_star_amp": "m", "beta_amp": "rad",
                 "beta_star_amp": "m", "eta_amp": "m", "eta_mean": "m", "frequency": "Hz",
-                "growth_rate": "1/s"}
+                "growth_rate": "1/s", "eta_rate": "m/s"}
 #: name -> (long_name, definition) of each metric, for file metadata (see the module docstring)
 METRIC_DESCRIPTIONS = {
     "psi_amp": ("rotational (torsion) amplitude psi",
@@ -74,7 +77,12 @@ METRIC_DESCRIPTIONS = {
                     "least-squares slope of ln(half swing between consecutive extrema) against time "
                     "over the final metrics window, for the larger of psi and delta: negative "
                     "decaying, ~0 limit cycle, positive growing; NaN below noise_factor x abstol"),
+    "eta_rate": ("mean stroke rate",
+                 "least-squares slope of eta over the final metrics window; |eta_rate| <= "
+                 "STROKE_RATE_TOL means the stroke has plateaued (NaN: model without eta)"),
 }
+#: the stroke has plateaued in the window when |eta_rate| <= this [m/s] (5 mm over a 5 s window)
+STROKE_RATE_TOL = 1e-3
 
 
 @dataclass(frozen=True)
@@ -118,6 +126,7 @@ class ResponseMetrics:
     eta_mean: float
     frequency: float
     growth_rate: float
+    eta_rate: float
     classification: str
     status: str
 
@@ -206,7 +215,15 @@ def response_metrics(result, options: MetricOptions | None = None) -> ResponseMe
     cls = classify(amps["psi"], amps["delta"], "ok", o, rate, _grew(result))
     return ResponseMetrics(amps["psi"], amps["delta"], stroke["delta"], amps["beta"], stroke["beta"],
                            amps["eta"], float(np.mean(eta)) if eta is not None else math.nan,
-                           crossing_frequency(t, win(lead)), rate, cls, "ok")
+                           crossing_frequency(t, win(lead)), rate,
+                           float(np.polyfit(t, eta, 1)[0]) if eta is not None and t.size > 1 else math.nan,
+                           cls, "ok")
+
+
+def stroke_settled(metrics: ResponseMetrics, tol: float = STROKE_RATE_TOL) -> bool:
+    """True unless the stroke still drifts in the window: |eta_rate| > ``tol`` [m/s] (the
+    least-squares slope of eta over the window; models without a stroke count as settled)."""
+    return not abs(metrics.eta_rate) > tol
 
 
 def _grew(result) -> bool:

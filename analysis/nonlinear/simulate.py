@@ -26,6 +26,8 @@ import numpy as np
 from ..compiled import CompiledModel
 
 STATUSES = ("ok", "diverged", "failed", "state-limit")
+#: initial states of :func:`initial_state` (SimulationOptions.start)
+START_MODES = ("paper", "static")
 
 #: default bound on the memory of the samples one run keeps [bytes] (``simulate --max-memory``)
 DEFAULT_MAX_MEMORY = 2e9
@@ -59,7 +61,10 @@ class StateLimits:
 class SimulationOptions:
     """Protocol and integrator settings (SI units: s, Hz, rad).
 
-    t_end: simulated time [s]; psi0: initial torsion [rad]; window: final window kept at
+    t_end: simulated time [s]; psi0: initial torsion [rad]; start: the initial state of the
+    models with a stroke eta (:func:`initial_state`): "paper" (default; strut extended on its
+    top-out stop, beta = 0, tyre unloaded, V and Fz applied as steps at t = 0) or "static"
+    (static equilibrium; the only start of models without a stroke); window: final window kept at
     ``sample_rate`` for the metrics [s], 0 < window < t_end; monitor_rate: sample rate before the window [Hz];
     record: "window" (default) or "full" (whole history at sample_rate); segment: length of
     the integration pieces between limit checks [s]; method: CVODES multistep method "bdf" or
@@ -68,6 +73,7 @@ class SimulationOptions:
 
     t_end: float = 30.0
     psi0: float = 0.02
+    start: str = "paper"
     window: float = 5.0
     sample_rate: float = 1000.0
     monitor_rate: float = 20.0
@@ -91,6 +97,7 @@ class SimulationOptions:
         _check(0 < self.reltol < 1, "reltol", self.reltol, "(0, 1)")
         _check(0 < self.abstol < 1, "abstol", self.abstol, "(0, 1)")
         _check(abs(self.psi0) < 1.0, "psi0", self.psi0, "(-1, 1) rad")
+        _check(self.start in START_MODES, "start", self.start, " or ".join(map(repr, START_MODES)))
         _check(self.max_steps >= 100, "max_steps", self.max_steps, ">= 100")
 
     def to_attrs(self) -> dict:
@@ -301,11 +308,55 @@ def outputs_along(model: CompiledModel, x: np.ndarray, p: np.ndarray) -> np.ndar
     return np.asarray(out_maps[key](x, p)).reshape(-1, k)
 
 
-def initial_state(model: CompiledModel, p: np.ndarray, psi0: float = 0.02) -> np.ndarray:
-    """The static equilibrium with ``psi`` set to ``psi0`` [rad] (the paper's start)."""
-    x0 = equilibrium_state(model, p)
+def initial_state(model: CompiledModel, p: np.ndarray, psi0: float = 0.02,
+                  start: str = "paper") -> np.ndarray:
+    """The initial state of a run [state units], psi(0) = ``psi0`` [rad] in every case.
+
+    ``start="static"``, and every model without a stroke state ``eta``: the static
+    (straight-rolling) equilibrium with psi set to psi0. ``start="paper"`` for models with a
+    stroke (the paper's protocol, inputs as steps at t = 0): every state 0 except psi, the strut
+    extended and resting on its top-out stop (eta where the gas preload balances the stop, a
+    fraction of a millimetre below 0), beta = 0, and, in the airframe-loaded models, the heave
+    zeta where the tyre just touches the ground unloaded (output ``tyre_deflection`` = 0).
+    """
+    if start not in START_MODES:
+        raise ValueError(f"start = {start!r} is not one of {START_MODES}")
+    names = list(model.state_names)
+    if start == "static" or "eta" not in names:
+        x0 = equilibrium_state(model, p)
+    else:
+        x0 = np.zeros(model.n_states)
+        x0[names.index("eta")] = _topout_rest_stroke(model, p, x0)
+        if "zeta" in names and "tyre_deflection" in model.output_names:
+            d_t = model.outputs(x0, p)[model.output_names.index("tyre_deflection")]
+            x0[names.index("zeta")] -= d_t  # d_t grows one to one with the heave zeta
     x0[model.state_index("psi")] += psi0
     return x0
+
+
+def _topout_rest_stroke(model: CompiledModel, p: np.ndarray, x: np.ndarray) -> float:
+    """Stroke [m] where the unloaded strut rests on its top-out stop: the zero of the model's
+    outputs F_topout - F_gas in eta (secant steps from eta = 0; the stop is stiff, so this
+    is a fraction of a millimetre below 0). 0 for a model without these outputs."""
+    names = model.output_names
+    if "F_gas" not in names or "F_topout" not in names:
+        return 0.0
+    i_gas, i_top, i_eta = names.index("F_gas"), names.index("F_topout"), model.state_index("eta")
+    x = np.array(x, dtype=float)
+
+    def balance(eta: float) -> float:
+        x[i_eta] = eta
+        y = model.outputs(x, p)
+        return float(y[i_top] - y[i_gas])
+
+    a, b = 0.0, -1e-6
+    fa, fb = balance(a), balance(b)
+    for _ in range(60):
+        if fb == fa or abs(fb) < 1e-9:
+            break
+        a, b, fa = b, b - fb * (b - a) / (fb - fa), fb
+        fb = balance(b)
+    return b
 
 
 def equilibrium_state(model: CompiledModel, p: np.ndarray, tol: float = 1e-10) -> np.ndarray:
@@ -355,7 +406,7 @@ def simulate(model: CompiledModel, p, options: SimulationOptions | None = None,
         raise ValueError(f"parameter vector has shape {p.shape}, {model.name} needs ({model.n_params},)")
     if x0 is None:
         try:
-            x = initial_state(model, p, opts.psi0)
+            x = initial_state(model, p, opts.psi0, opts.start)
         except (RuntimeError, np.linalg.LinAlgError) as exc:  # no static equilibrium: no run
             return _not_started(model, p, opts, f"no static equilibrium: {exc}")
     else:
