@@ -145,7 +145,7 @@ def _derive(friction: bool, airframe: bool = True) -> dict:
         Q, N_b, lam_rate, lg = ([e.xreplace(dsub) for e in Q], N_b.xreplace(dsub),
                                 lam_rate.xreplace(dsub), lg.xreplace(dsub))
         d_t, F_t_out, E_tyre = d_dyn, F_t, tyre_vertical.energy_expr(d_dyn, p["tyre_scale"])
-        z_load = -zeta  # Fz does work on the heave of P_T
+        z_load = zeta  # Fz (down) does work on the downward heave of P_T
     else:
         force, moment = tyre_loads(kin, lam, psi_dot, p, p["Fz"])
         N_b, _, _ = shock_absorber.bearing_reactions(
@@ -371,6 +371,6 @@ def build_coulomb9_contact() -> SymbolicModel:
 def energy_expressions(friction: bool = False, airframe: bool = True) -> tuple[sp.Expr, sp.Expr, tuple]:
     """(T, V, states) in the model's plain symbols: kinetic energy and the potential of the
     springs, the gas spring, the tyre's vertical spring (airframe-loaded) and the constant
-    load Fz (-Fz times the height of the point it acts on). For tests."""
+    load Fz (-Fz times the displacement of the point it acts on along Fz). For tests."""
     r = _derive(friction, airframe)
     return r["T"], r["V"], r["states"]

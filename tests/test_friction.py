@@ -25,7 +25,7 @@ def base():
 
 @pytest.fixture(scope="module")
 def c9(compiled):
-    return compiled("coulomb9")
+    return compiled("coulomb9_contact")
 
 
 def _static(ps):
@@ -57,7 +57,7 @@ def test_friction_never_does_positive_work(c9, base, rng):
 
 def test_coulomb9_without_friction_is_nonlinear9(c9, base, compiled, rng):
     """mu = F_s = 0 removes the torque: coulomb9's RHS equals nonlinear9's (Case 4 -> 3)."""
-    m9 = compiled("nonlinear9")
+    m9 = compiled("nonlinear9_contact")
     ps = base.with_values(mu=0.0, F_s=0.0)
     p, p9 = c9.param_vector(ps), m9.param_vector(ps)
     x0 = _static(ps)
@@ -103,7 +103,7 @@ def test_sigma_dependence_matches_eq19(sigma, c9, base):
 
 
 def test_compiled_friction_equals_sympy_expression(c9, base, rng):
-    sym = get_model("coulomb9")
+    sym = get_model("coulomb9_contact")
     f = sp.lambdify([sym.states, sym.params], [sym.outputs["T_CLM"], sym.outputs["N_bearing"]],
                     "numpy")
     p = c9.param_vector(base)

@@ -42,14 +42,14 @@ def matching_nonlinear5(base_set, se):
 
 
 def test_state_order_and_names():
-    for name in ("nonlinear9", "coulomb9"):
+    for name in ("nonlinear9_contact", "coulomb9_contact"):
         m = get_model(name)
         assert m.state_names == ["psi", "psi_dot", "delta", "delta_dot", "beta", "beta_dot",
                                  "eta", "eta_dot", "lambda"]
         for out in ("lg", "delta_star", "beta_star", "T_CLM", "N_bearing", "friction_power",
                     "gas_margin", "tyre_deflection"):
             assert out in m.outputs
-    assert "LINEAR ANALYSIS" in get_model("coulomb9").notes
+    assert "LINEAR ANALYSIS" in get_model("coulomb9_contact").notes
 
 
 # --- static equilibrium ----------------------------------------------------------------------
@@ -66,7 +66,7 @@ def test_static_equilibrium(Fz, base, compiled):
     assert curve.force_at(se["d_t"], v["tyre_scale"]) == pytest.approx(Fz, rel=1e-12)
     # model-notes' claim: static stroke 0.55-0.59 m for Fz = 2e4-2e5 N (near eta_m = 0.6)
     assert 0.55 < se["eta"] < 0.595
-    for name in ("nonlinear9", "coulomb9"):
+    for name in ("nonlinear9_contact", "coulomb9_contact"):
         m = compiled(name)
         p = m.param_vector(ps)
         x = static_state(se)
@@ -82,7 +82,7 @@ def test_static_equilibrium(Fz, base, compiled):
         assert y["tyre_deflection"] == pytest.approx(se["d_t"], rel=1e-12)
 
 
-@pytest.mark.parametrize("name", ["nonlinear9", "coulomb9"])
+@pytest.mark.parametrize("name", ["nonlinear9_contact", "coulomb9_contact"])
 def test_analysis_newton_finds_the_static_equilibrium(name, base, compiled):
     """The numeric-only Newton (analysis.linear.equilibrium, from the model's guess) lands on the
     model-side helper's (beta*, eta*), including loads below F0/cos(phi), where the strut
@@ -118,7 +118,7 @@ def test_static_equilibrium_errors(base):
 
 def test_gas_spring_singularity_gives_nan_and_margin(base, compiled):
     """Beyond eta_m the RHS is NaN (no silent numbers); gas_margin <= 0 flags it."""
-    m = compiled("nonlinear9")
+    m = compiled("nonlinear9_contact")
     p = m.param_vector(base)
     x = np.zeros(9)
     x[6] = 1.01 * base["eta_m"]
@@ -130,7 +130,7 @@ def test_gas_spring_singularity_gives_nan_and_margin(base, compiled):
 def test_frozen_beta_eta_equations_equal_nonlinear5(base, compiled, rng):
     """At beta = beta_dot = 0, eta = const, eta_dot = 0 the lateral rows ARE nonlinear5's
     with lg0 -> l_g(eta) and Ix -> Ix(eta) (relative 1e-12)."""
-    m9, m5 = compiled("nonlinear9"), compiled("nonlinear5")
+    m9, m5 = compiled("nonlinear9_contact"), compiled("nonlinear5")
     se = n9.static_equilibrium(base.values)
     p9 = m9.param_vector(base)
     se0 = dict(se)
@@ -149,7 +149,7 @@ def test_frozen_beta_eta_equations_equal_nonlinear5(base, compiled, rng):
 def test_linearization_reproduces_nonlinear5(k_beta, rtol, base, compiled):
     """Jacobian at the static equilibrium: lateral block = nonlinear5's (stiff beta: 1e-4;
     Table 1 k_beta, beta* ~ 1e-3 rad: 2e-2), and lateral/symmetric blocks decouple."""
-    m9, m5 = compiled("nonlinear9"), compiled("nonlinear5")
+    m9, m5 = compiled("nonlinear9_contact"), compiled("nonlinear5")
     ps = base.with_values(k_beta=k_beta)
     se = n9.static_equilibrium(ps.values)
     J9 = m9.jac_x(static_state(se), m9.param_vector(ps))
@@ -174,7 +174,7 @@ def _simulate(model, x0, p, t_end, rtol=1e-9, atol=1e-12, t_eval=None):
 def test_time_response_reproduces_nonlinear5(base, compiled):
     """0.5 s from psi(0) = 0.02 rad with a stiff strut in pitch (k_beta = 1e9): psi, delta*,
     lambda agree with nonlinear5 within 1e-4 of their peaks (eta moves only at 2nd order)."""
-    m9, m5 = compiled("nonlinear9"), compiled("nonlinear5")
+    m9, m5 = compiled("nonlinear9_contact"), compiled("nonlinear5")
     ps = base.with_values(k_beta=1e9)
     se = n9.static_equilibrium(ps.values)
     x9 = static_state(se)
@@ -192,8 +192,8 @@ def test_time_response_reproduces_nonlinear5(base, compiled):
 # --- energy ------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def energy_fn():
-    T, V, states = n9.energy_expressions(friction=True)
-    params = get_model("coulomb9").params
+    T, V, states = n9.energy_expressions(friction=True, airframe=False)
+    params = get_model("coulomb9_contact").params
     return sp.lambdify([states, params], T + V, "numpy")
 
 
@@ -205,7 +205,7 @@ def _energy_run(compiled, energy_fn, base, name, **over):
     x0[[0, 1, 2, 3, 4, 5, 6, 7]] += [0.02, 0.5, 0.002, 0.05, 0.001, 0.05, -0.004, 0.05]
     m = compiled(name)
     p = m.param_vector(ps)
-    pc = compiled("coulomb9").param_vector(ps)  # energy_fn takes coulomb9's parameter order
+    pc = compiled("coulomb9_contact").param_vector(ps)  # energy_fn takes coulomb9's parameter order
     sol = _simulate(m, x0, p, 0.4, rtol=1e-10, atol=1e-13, t_eval=np.linspace(0, 0.4, 801))
     E = np.array([energy_fn(sol.y[:, k], pc) for k in range(sol.y.shape[1])])
     E_static = energy_fn(static_state(se), pc)
@@ -213,18 +213,18 @@ def _energy_run(compiled, energy_fn, base, name, **over):
 
 
 def test_energy_conserved_without_dissipation(compiled, energy_fn, base):
-    E, dE, *_ = _energy_run(compiled, energy_fn, base, "nonlinear9",
+    E, dE, *_ = _energy_run(compiled, energy_fn, base, "nonlinear9_contact",
                             c_psi=0.0, c_delta=0.0, c_beta=0.0, d=0.0)
     assert dE > 1.0  # the perturbation carries energy [J]
     assert np.max(np.abs(E - E[0])) < 1e-6 * dE
 
 
-@pytest.mark.parametrize("name", ["nonlinear9", "coulomb9"])
+@pytest.mark.parametrize("name", ["nonlinear9_contact", "coulomb9_contact"])
 def test_energy_never_increases_with_dissipation(name, compiled, energy_fn, base):
     E, dE, sol, m, p = _energy_run(compiled, energy_fn, base, name)
     assert np.all(np.diff(E) <= 1e-7 * dE)
     assert E[-1] < E[0] - 0.05 * dE  # and it really dissipates
-    if name == "coulomb9":
+    if name == "coulomb9_contact":
         fp = m.output_names.index("friction_power")
         power = np.array([m.outputs(sol.y[:, k], p)[fp] for k in range(sol.y.shape[1])])
         assert np.all(power <= 0.0) and np.min(power) < -1.0

@@ -69,12 +69,18 @@ def test_coulomb_torque_does_not_raise_rotational_amplitude(compiled):
     assert a4.psi_amp <= a3.psi_amp
 
 
-def test_ninth_order_starts_at_the_static_stroke(compiled):
+def test_ninth_order_static_start_is_the_static_stroke_paper_start_the_extended_strut(compiled):
     m = compiled("nonlinear9")
     p = m.param_vector(V=40.0, Fz=5e4)
-    x0 = initial_state(m, p, 0.02)
+    x0 = initial_state(m, p, 0.02, "static")
     assert 0.3 < x0[m.state_index("eta")] < 0.6
-    assert np.max(np.abs(m.rhs(0, initial_state(m, p, 0.0), p))) < 1e-8
+    assert np.max(np.abs(m.rhs(0, initial_state(m, p, 0.0, "static"), p))) < 1e-8
+    x0 = initial_state(m, p, 0.02)  # the default: the paper's start
+    eta = x0[m.state_index("eta")]
+    assert -1e-3 < eta <= 0.0 and x0[m.state_index("psi")] == 0.02
+    y = m.output_dict(x0, p)
+    assert y["F_topout"] == pytest.approx(y["F_gas"], rel=1e-9)  # resting on the stop
+    assert abs(y["tyre_deflection"]) < 1e-12 and y["F_tyre"] == 0.0  # tyre touching, unloaded
 
 
 def test_state_limit_and_failure_end_with_a_status_not_nan(compiled):
@@ -123,7 +129,7 @@ def test_no_static_equilibrium_is_a_failed_run_not_an_exception(compiled, monkey
         raise equilibrium.EquilibriumError("Newton did not converge (test)")
 
     monkeypatch.setattr(equilibrium, "solve_equilibrium", no_solution)
-    r = simulate(m, m.param_vector(V=40.0, Fz=5e4))
+    r = simulate(m, m.param_vector(V=40.0, Fz=5e4), SimulationOptions(start="static"))
     assert r.status == "failed" and "no static equilibrium" in r.message
     assert r.metrics().classification == "failed"
 
@@ -159,7 +165,8 @@ def test_unwritable_output_folder_is_a_clear_error(tmp_path, capsys, command):
 def test_failed_simulate_exits_1_with_its_message_and_no_empty_plot(tmp_path, capsys):
     (tmp_path / "history.png").write_bytes(b"an older run's plot")
     rc = main(["simulate", "--model", "nonlinear9", "--velocity", "40", "--fz", "1e6", "--set", "F0=0.1",
-               "--set", "n=0.5", "--t-end", "3", "--window", "1", "--out", str(tmp_path)])
+               "--set", "n=0.5", "--t-end", "3", "--window", "1", "--start", "static",
+               "--out", str(tmp_path)])
     captured = capsys.readouterr()
     assert rc == 1 and "run failed at t = 0 s: no static equilibrium" in captured.err
     assert "failed" in captured.out and not (tmp_path / "history.png").exists()

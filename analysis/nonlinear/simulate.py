@@ -324,13 +324,14 @@ def initial_state(model: CompiledModel, p: np.ndarray, psi0: float = 0.02,
     names = list(model.state_names)
     if start == "static" or "eta" not in names:
         x0 = equilibrium_state(model, p)
-    else:
-        x0 = np.zeros(model.n_states)
-        x0[names.index("eta")] = _topout_rest_stroke(model, p, x0)
-        if "zeta" in names and "tyre_deflection" in model.output_names:
-            d_t = model.outputs(x0, p)[model.output_names.index("tyre_deflection")]
-            x0[names.index("zeta")] -= d_t  # d_t grows one to one with the heave zeta
-    x0[model.state_index("psi")] += psi0
+        x0[model.state_index("psi")] += psi0
+        return x0
+    x0 = np.zeros(model.n_states)
+    x0[model.state_index("psi")] = psi0
+    x0[names.index("eta")] = _topout_rest_stroke(model, p, x0)
+    if "zeta" in names and "tyre_deflection" in model.output_names:
+        d_t = model.outputs(x0, p)[model.output_names.index("tyre_deflection")]
+        x0[names.index("zeta")] -= d_t  # d_t grows one to one with the heave zeta
     return x0
 
 
