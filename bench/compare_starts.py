@@ -67,9 +67,10 @@ def main(argv=None) -> int:
             n_hi = lab_arr[:, high].size
             st = np.isin(lab_arr, NO_SHIMMY)
             rot = lab_arr == "rotational-dominant"
-            rate = float(np.nanmax(np.abs(m.dataset["eta_rate"].values))) if "eta_rate" in m.dataset else np.nan
-            cells += [f"{st.sum()} / {rot.sum()} of {n_all}", f"{st[:, high].sum()} / {rot[:, high].sum()} of {n_hi}",
-                      f"{rate:.2g}"]
+            rates = m.dataset["eta_rate"].values if "eta_rate" in m.dataset else np.full(1, np.nan)
+            rate = float(np.nanmax(np.abs(rates)))
+            cells += [f"{st.sum()} / {rot.sum()} of {n_all}",
+                      f"{st[:, high].sum()} / {rot[:, high].sum()} of {n_hi}", f"{rate:.2g}"]
         print(f"| {c} | " + " | ".join(cells) + " |")
 
     print()
@@ -92,21 +93,23 @@ def main(argv=None) -> int:
                 cls = str(maps[lab][c].labels()[i, j])
                 amps.append((cls, float(ds["psi_amp"].values[i, j])))
             change = 100 * (amps[1][1] / amps[0][1] - 1)
-            cells += [f"{amps[0][0]}, psi {amps[0][1]:.3g} rad", f"{amps[1][0]}, psi {amps[1][1]:.3g} rad",
-                      f"{change:+.0f} %"]
+            cells += [f"{amps[0][0]}, psi {amps[0][1]:.3g} rad",
+                      f"{amps[1][0]}, psi {amps[1][1]:.3g} rad", f"{change:+.0f} %"]
         print(f"| {owner} | {B[0]:.1f}, {B[1] / 1e3:.0f} | " + " | ".join(cells) + " |")
 
     print()
     V = maps[labels[0]]["case2"].dataset["V"].values
     lines = {lab: (_onset(maps[lab]["case2"]), _onset(maps[lab]["case3"])) for lab in labels}
-    print("| V [m/s] | Case 2 onset [kN] | " + " | ".join(f"Case 3 onset, {lab} [kN]" for lab in labels) + " |")
+    heads = " | ".join(f"Case 3 onset, {lab} [kN]" for lab in labels)
+    print(f"| V [m/s] | Case 2 onset [kN] | {heads} |")
     print("|---|---|" + "---|" * len(labels))
 
     def kn(v):
         return "none" if v is None else f"{v / 1e3:.0f}"
 
     for i, v in enumerate(V):
-        print(f"| {v:.1f} | {kn(lines[labels[0]][0][i])} | " + " | ".join(kn(lines[lab][1][i]) for lab in labels) + " |")
+        row = " | ".join(kn(lines[lab][1][i]) for lab in labels)
+        print(f"| {v:.1f} | {kn(lines[labels[0]][0][i])} | {row} |")
     for lab in labels:
         c2, c3 = lines[lab]
         same = sum(1 for x, y in zip(c2, c3, strict=True) if x == y)
