@@ -10,6 +10,12 @@ from model_points import random_point
 from nlgshimmy.model import get_model, model_names
 
 MODELS = model_names()
+#: models whose sympy expressions take minutes to differentiate and lambdify (the airframe-loaded
+#: gear, ~2e4 operations in F): their sympy comparison runs with --runslow; their compiled code
+#: is checked by default against finite differences here and against the sympy energies in
+#: tests/test_airframe_loading.py
+SLOW_SYMPY = {"nonlinear9", "coulomb9"}
+SYMPY_MODELS = [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_SYMPY else n for n in MODELS]
 
 
 def _sympy_evaluators(sym):
@@ -44,7 +50,7 @@ def _close(a, b, rel):
     return np.max(np.abs(a - b) / scale) <= rel
 
 
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", SYMPY_MODELS)
 def test_compiled_equals_sympy(name, compiled, rng):
     model = compiled(name)
     evaluate = _sympy_evaluators(get_model(name))
@@ -70,17 +76,18 @@ def test_jacobians_equal_finite_differences(name, compiled, rng):
     x, p = random_point(model, rng)
     fx = np.column_stack([_central(lambda z: model.rhs(0, z, p), x, k, 1e-6 * max(1e-3, abs(x[k])))
                           for k in range(model.n_states)])
-    fp = np.column_stack([_central(lambda z: model.rhs(0, x, z), p, k, 1e-6 * abs(p[k]))
+    ps = np.where(p != 0, np.abs(p), 1.0)  # step scale; a parameter at 0 (a switched-off option) gets 1
+    fp = np.column_stack([_central(lambda z: model.rhs(0, x, z), p, k, 1e-6 * ps[k])
                           for k in range(model.n_params)])
-    fxp = np.stack([_central(lambda z: model.jac_x(x, z), p, k, 1e-5 * abs(p[k]))
+    fxp = np.stack([_central(lambda z: model.jac_x(x, z), p, k, 1e-5 * ps[k])
                     for k in range(model.n_params)], axis=-1)
     hx = np.array([1e-6 * max(1e-3, abs(v)) for v in x])
     fmax = np.max(np.abs(model.rhs(0, x, p)))
     jmax = np.max(np.abs(model.jac_x(x, p)))
     # central differences carry round-off ~ eps |f| / h per column (large cancelling terms)
     assert _columnwise_close(model.jac_x(x, p), fx, 1e-6, FD_NOISE * EPS * fmax / hx)
-    assert _columnwise_close(model.jac_p(x, p), fp, 1e-6, FD_NOISE * EPS * fmax / (1e-6 * abs(p)))
-    assert _columnwise_close(model.jac_xp(x, p), fxp, 1e-6, FD_NOISE * EPS * jmax / (1e-5 * abs(p)))
+    assert _columnwise_close(model.jac_p(x, p), fp, 1e-6, FD_NOISE * EPS * fmax / (1e-6 * ps))
+    assert _columnwise_close(model.jac_xp(x, p), fxp, 1e-6, FD_NOISE * EPS * jmax / (1e-5 * ps))
 
 
 EPS = np.finfo(float).eps
