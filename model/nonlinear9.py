@@ -77,7 +77,8 @@ LINEARIZATION_NOTE = (
     "c_eq grows without bound as v_eps -> 0. Its eigenvalues describe infinitesimal motions "
     "that never break friction away and depend on v_eps: they are not the shimmy boundary "
     "of Case 4. Use time simulation (finite initial psi) for Case 4 stability; linearize "
-    "nonlinear9 instead for the friction-free boundary."
+    "nonlinear9 instead for the friction-free boundary. With axial_friction > 0 the stroke "
+    "likewise gets a viscous damper axial_friction (mu N + F_s) / v_eps (N s/m)."
 )
 
 
