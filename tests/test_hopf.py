@@ -151,10 +151,12 @@ def test_nonlinear5_l1_matches_amplitude_law_of_time_integration(compiled, past)
 
 def test_nonlinear9_l1_matches_cvodes_amplitude_decay(compiled):
     """The same law at a Hopf point of the 9th-order model (moving static stroke), from
-    CasADi's CVODES on the generated ``dae`` (the stiff axial mode rules out DOP853)."""
+    CasADi's CVODES on the generated ``dae`` (the stiff axial mode rules out DOP853). The
+    contact-load variant (the recorded onset is its; the airframe-loaded nonlinear9's lateral
+    onset here is 72.42 kN, the heave pair adding one more neutral mode)."""
     import casadi as ca
 
-    m = compiled("nonlinear9")
+    m = compiled("nonlinear9_contact")
     # from 3.5 % below the lateral onset; the lateral pair is named (the default, the pair of
     # largest real part, is the neutral axial mode)
     h = refine_hopf(m, m.param_vector(V=50.0, Fz=7.0e4), "Fz", eigenvalue=110j)
