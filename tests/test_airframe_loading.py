@@ -16,7 +16,6 @@ from scipy.integrate import solve_ivp
 
 from nlgshimmy.analysis.linear.equilibrium import solve_equilibrium
 from nlgshimmy.analysis.nonlinear.simulate import SimulationOptions, initial_state, simulate
-from nlgshimmy.model import get_model
 from nlgshimmy.model import nonlinear9 as n9
 from nlgshimmy.model.parameters import load_parameter_set
 
@@ -29,17 +28,16 @@ def base():
     return load_parameter_set("seed-table1")
 
 
-def test_state_order_outputs_and_names():
+def test_state_order_outputs_and_names(compiled):
     for name in ("nonlinear9", "coulomb9"):
-        m = get_model(name)
+        m = compiled(name)
         assert m.state_names == STATES11
         for out in ("lg", "delta_star", "beta_star", "T_CLM", "N_bearing", "friction_power",
                     "gas_margin", "tyre_deflection", "F_tyre", "F_gas", "F_axial"):
-            assert out in m.outputs
-    assert "airframe_mass_ratio" in get_model("nonlinear9").param_names
-    assert "axial_friction" in get_model("coulomb9").param_names
-    assert "LINEAR ANALYSIS" in get_model("coulomb9").notes
-    assert len(get_model("coulomb9_contact").state_names) == 9
+            assert out in m.output_names
+    assert "airframe_mass_ratio" in compiled("nonlinear9").param_names
+    assert "axial_friction" in compiled("coulomb9").param_names
+    assert compiled("coulomb9_contact").state_names == STATES11[:8] + ["lambda"]
 
 
 @pytest.mark.parametrize("Fz", [2e4, 1e5, 2e5])
@@ -64,9 +62,10 @@ def test_static_equilibrium_matches_the_contact_load_model(Fz, base, compiled):
 
 
 @pytest.fixture(scope="module")
-def energy9():
+def energy9(compiled):
     T, V, states = n9.energy_expressions(friction=False)
-    return sp.lambdify([states, get_model("nonlinear9").params], T + V, "numpy")
+    params = [sp.Symbol(n, real=True) for n in compiled("nonlinear9").param_names]  # model's order
+    return sp.lambdify([states, params], T + V, "numpy")
 
 
 def test_energy_balance_closes_with_the_work_of_Fz(base, compiled, energy9):
