@@ -54,10 +54,14 @@ def plot_time_history(result, path: str | Path | None = None, states=("psi", "de
         fig = axes[0].figure
     for ax, name in zip(axes, names, strict=False):
         y = np.asarray(result.state(name), dtype=float)
-        if name in _OFFSET_SCALE and y.size:  # beta, eta sit at a static value: show the motion
+        if name in _OFFSET_SCALE and y.size:  # beta, eta in mrad / mm
             scale, unit = _OFFSET_SCALE[name]
-            ax.plot(result.t, (y - y[0]) * scale, lw=0.7, label=label)
-            ax.set_ylabel(f"{name} - {y[0] * scale:.4g} [{unit}]", fontsize=8)
+            if abs(y[0]) > np.ptp(y):  # sitting at a static value: show the motion about it
+                ax.plot(result.t, (y - y[0]) * scale, lw=0.7, label=label)
+                ax.set_ylabel(f"{name} - {y[0] * scale:.4g} [{unit}]", fontsize=8)
+            else:  # e.g. the paper's start: the stroke itself moves from the extended strut
+                ax.plot(result.t, y * scale, lw=0.7, label=label)
+                ax.set_ylabel(f"{name} [{unit}]")
         else:
             ax.plot(result.t, y, lw=0.7, label=label)
             ax.set_ylabel(f"{name} [{_UNITS.get(name, '')}]")
