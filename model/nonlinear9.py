@@ -38,6 +38,7 @@ from . import gear, shock_absorber, tyre_vertical
 from .nonlinear5 import PARAMS as PARAMS5
 from .nonlinear5 import STATE_INFO as STATE_INFO5
 from .nonlinear5 import tyre_loads, tyre_rate
+from .parameters import STANDARD_GRAVITY
 from .symbolic import StateInfo, SymbolicModel, assemble_lagrange, param_symbols
 
 PARAMS_NONLINEAR9_CONTACT = PARAMS5 + (
@@ -45,11 +46,11 @@ PARAMS_NONLINEAR9_CONTACT = PARAMS5 + (
     "l_b", "b0", "N_eps", "k_topout",
 )
 PARAMS_COULOMB9_CONTACT = PARAMS_NONLINEAR9_CONTACT + ("r_p", "F_s", "mu", "v_eps")
-PARAMS_NONLINEAR9 = PARAMS_NONLINEAR9_CONTACT + ("airframe_mass_ratio",)
+PARAMS_NONLINEAR9 = PARAMS_NONLINEAR9_CONTACT + ("airframe_mass_ratio", "airframe_mass")
 PARAMS_COULOMB9 = PARAMS_NONLINEAR9 + ("r_p", "F_s", "mu", "v_eps", "axial_friction")
 
 #: standard gravity [m/s^2]: the airframe mass is airframe_mass_ratio * Fz / G_N
-G_N = 9.80665
+G_N = STANDARD_GRAVITY
 
 STATE_INFO_CONTACT = (
     *STATE_INFO5[:4],  # psi, psi_dot, delta, delta_dot as in nonlinear5
@@ -139,7 +140,7 @@ def _derive(friction: bool, airframe: bool = True) -> dict:
         lam_rate = (tyre_rate(kin, lam, p)
                     - (sp.cos(p["phi"] + beta) * kin.W.z).dot(kin.lateral) * sp.diff(d_dyn, t))
         z_u = -(p["l_u"] - eta) * kin.W.z.dot(kin.N.z)  # height of m_u above P_T
-        m_a = p["airframe_mass_ratio"] * p["Fz"] / G_N
+        m_a = airframe_mass(p)
         extra_T = ((m_a + p["m_u"]) * sp.diff(zeta, t) ** 2 / 2
                    - p["m_u"] * sp.diff(zeta, t) * sp.diff(z_u, t))
         dsub = {d_t: d_dyn}
@@ -186,6 +187,15 @@ def _derive(friction: bool, airframe: bool = True) -> dict:
                 F_top=F_top, F_tyre=F_t_out, T=T,
                 V=Vpot + V_gas + E_tyre - p["Fz"] * z_load, u_psi=u_psi, u_eta=u_eta,
                 q_del=q_del, q_bet=q_bet, q_eta=q_eta, airframe=airframe)
+
+
+def airframe_mass(p: Mapping[str, sp.Expr]) -> sp.Expr:
+    """Airframe mass heaving with P_T [kg]: ``airframe_mass`` if > 0, else
+    ``airframe_mass_ratio * Fz / g`` (the mass whose weight is the nose load of a step run). A
+    mass that followed a time-varying Fz would break the momentum balance, so runs with an
+    Fz(t) schedule set ``airframe_mass`` (``analysis.nonlinear.inputs.fixed_airframe_mass``)."""
+    return sp.Piecewise((p["airframe_mass"], p["airframe_mass"] > 0),
+                        (p["airframe_mass_ratio"] * p["Fz"] / G_N, True))
 
 
 def _tyre_deflection(kin, r_C, d_frozen, zeta, p):

@@ -18,6 +18,9 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
+#: standard gravity [m/s^2] (airframe mass = airframe_mass_ratio * Fz / STANDARD_GRAVITY)
+STANDARD_GRAVITY = 9.80665
+
 PARAMS_DIR = Path(__file__).parent / "params"
 
 
@@ -127,7 +130,10 @@ NLG_SPECS: tuple[ParameterSpec, ...] = (
        **_POS),
     # airframe-loaded 9th-order models (nonlinear9 / coulomb9): not in the seed either
     _p("airframe_mass_ratio", "airframe mass heaving with P_T, in units of Fz / g "
-       "(1: the mass whose weight is the nose-gear load Fz)", "-", lo=0.0, hi=100.0, lo_open=True),
+       "(1: the mass whose weight is the nose-gear load Fz); used while airframe_mass = 0", "-",
+       lo=0.0, hi=100.0, lo_open=True),
+    _p("airframe_mass", "airframe mass heaving with P_T as a fixed value (0: airframe_mass_ratio "
+       "* Fz / g; runs with a time-varying Fz fix it, see docs/ninth_order.md)", "kg", lo=0.0, hi=1e6),
     _p("axial_friction", "share of the axial bearing friction F_a of eq. (15) applied to the "
        "stroke (0: the paper's Case 4, torque only; 1: full eq. 15)", "-", lo=0.0, hi=1.0),
 )

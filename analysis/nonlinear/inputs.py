@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ...model.parameters import STANDARD_GRAVITY
+
 #: accepted names of the time column
 TIME_COLUMNS = ("t", "time")
 #: the paper's inputs: the columns a ground-run file must have
@@ -301,6 +303,27 @@ def _piece_integrator(model, rel_grid: np.ndarray, opts):
     return cache[key]
 
 
+def fixed_airframe_mass(model, p: np.ndarray, inputs: InputSchedule) -> np.ndarray:
+    """``p`` with the airframe mass of an airframe-loaded model fixed for a run whose Fz varies.
+
+    Those models carry m_a = airframe_mass_ratio * Fz / g while ``airframe_mass`` = 0 (the mass
+    whose weight is a step run's nose load). Under an Fz(t) schedule that mass would change in
+    time and break the momentum balance, so ``airframe_mass`` is set to ratio * Fz / g at the
+    schedule's LAST knot, taken as the static nose load once lift and braking are gone (the
+    shipped roll-out ends taxiing). A user's ``airframe_mass`` > 0 is kept.
+    """
+    names = list(model.param_names)
+    if "airframe_mass" not in names or "Fz" not in inputs.names:
+        return p
+    k = names.index("airframe_mass")
+    if p[k] > 0:
+        return p
+    out = p.copy()
+    fz_last = float(inputs.column("Fz")[-1])
+    out[k] = p[names.index("airframe_mass_ratio")] * fz_last / STANDARD_GRAVITY
+    return out
+
+
 class ScheduleStepper:
     """Advances a compiled model over [start, start + duration] under an input schedule.
 
@@ -311,9 +334,9 @@ class ScheduleStepper:
 
     def __init__(self, model, p: Sequence[float], inputs: InputSchedule, opts):
         self.model, self.inputs, self.opts = model, inputs, opts
-        self.p = np.asarray(p, dtype=float)
         inputs.indices_in(model)
         inputs.check_ranges(_specs(model.family))
+        self.p = fixed_airframe_mass(model, np.asarray(p, dtype=float), inputs)
 
     def params(self, t: float | np.ndarray) -> np.ndarray:
         return self.inputs.params_at(self.model, self.p, t)
