@@ -11,11 +11,15 @@ Gauss-Legendre points (CasADi's ``collocation_points``). Equations, per interval
 
 plus the integral phase condition ``int_0^1 <x(s), x_ref'(s)> ds = 0`` against a reference
 cycle (Gauss quadrature, exact for the polynomials), which fixes the time shift. The
-unknowns are ``u = [x_ij (ntst x (ncol+1) x n), T, q]`` with q one free parameter. The
-whole system goes through one mapped call of the vector field, so CasADi's AD (on the
-model's generated ``jac_dae``) gives the exact sparse Jacobian.
+unknowns are ``u = [x_ij (ntst x (ncol+1) x n), T, q]`` with q one free parameter.
 
-Floquet multipliers come from the same Jacobian by condensation: on interval i the
+The residual takes one mapped CasADi call of the generated ``f``; the exact sparse
+Jacobian is assembled from one mapped call each of the generated ``f_x`` and ``f_p`` into a
+sparsity pattern fixed at construction (measured: CasADi AD of the same system written
+in MX through the ``dae`` external's ``jac_dae`` costs ~32 ms per Jacobian on
+``nonlinear5`` at ntst = 40, ncol = 4, the assembly ~1 ms).
+
+Floquet multipliers come from the same blocks by condensation: on interval i the
 linearized collocation rows give the interior values from the start value, and the
 continuity rows then give the interval's transition matrix ``M_i``; the monodromy matrix is
 ``M_(ntst-1) ... M_0``. One multiplier is 1 (the phase direction): its distance from 1 is
@@ -40,20 +44,52 @@ class CollocationError(RuntimeError):
     """Newton on the collocation system did not converge."""
 
 
-def vector_field_of(model) -> ca.Function:
-    """``f(x[n], p[np]) -> [n]`` as an MX CasADi Function on a compiled model's ``dae``.
+class VectorField:
+    """f(x, p) and its Jacobians f_x, f_p evaluated at many points in one mapped call each.
 
-    The ``dae`` external carries a generated Jacobian, so CasADi can differentiate it.
-    Anything with ``casadi_function("dae")`` works; a plain ``ca.Function`` (x, p) -> xdot
-    is returned unchanged.
+    From a compiled model: its generated ``f``, ``f_x`` and ``f_p`` (exact derivatives).
+    From a plain CasADi ``f(x[n], p[np]) -> [n]`` (e.g. a normal form in a test): the
+    Jacobians by CasADi AD of it.
     """
-    if isinstance(model, ca.Function):
-        return model
-    dae = model.casadi_function("dae")
-    x = ca.MX.sym("x", dae.size1_in(1))
-    p = ca.MX.sym("p", dae.size1_in(3))
-    out = dae(0, x, ca.MX(0, 1), p, ca.MX(0, 1))[0]
-    return ca.Function("f", [x, p], [out], ["x", "p"], ["xdot"])
+
+    def __init__(self, model):
+        if isinstance(model, ca.Function):
+            x = ca.SX.sym("x", model.size1_in(0))
+            p = ca.SX.sym("p", model.size1_in(1))
+            y = model(x, p)
+            self._f = ca.Function("f", [x, p], [y])
+            self._fx = ca.Function("f_x", [x, p], [ca.densify(ca.jacobian(y, x))])
+            self._fp = ca.Function("f_p", [x, p], [ca.densify(ca.jacobian(y, p))])
+        else:
+            self._f = model.casadi_function("f")
+            self._fx = model.casadi_function("f_x")
+            self._fp = model.casadi_function("f_p")
+        self.n = self._f.size1_in(0)
+        self.n_params = self._f.size1_in(1)
+        self._maps: dict = {}
+
+    def _mapped(self, fun: ca.Function, m: int) -> ca.Function:
+        key = (fun.name(), m)
+        if key not in self._maps:
+            self._maps[key] = fun.map(m, [False, True], [False])  # p shared by all points
+        return self._maps[key]
+
+    def values(self, X: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """f at the points X [m, n] -> [m, n]."""
+        m = len(X)
+        return np.asarray(self._mapped(self._f, m)(X.T, p)).T
+
+    def jac_x(self, X: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """f_x at the points X [m, n] -> [m, n, n]."""
+        m, n = X.shape
+        flat = np.asarray(self._mapped(self._fx, m)(X.T, p))  # n x (n m)
+        return flat.reshape(n, m, n).transpose(1, 0, 2)
+
+    def jac_p(self, X: np.ndarray, p: np.ndarray, k: int) -> np.ndarray:
+        """d f / d p_k at the points X [m, n] -> [m, n]."""
+        m, n = X.shape
+        flat = np.asarray(self._mapped(self._fp, m)(X.T, p))  # n x (np m)
+        return flat.reshape(n, m, self.n_params)[:, :, k].T
 
 
 def _lagrange_tables(ncol: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -84,7 +120,7 @@ class CollocationSystem:
     (its ``free`` entry is replaced by u[-1]) and the phase reference ``ref`` (a previous u).
     """
 
-    f: ca.Function
+    f: object  # a compiled model or a CasADi f(x, p) (see VectorField)
     n: int
     mesh: np.ndarray
     ncol: int
@@ -117,67 +153,97 @@ class CollocationSystem:
     def pack(self, X: np.ndarray, T: float, q: float) -> np.ndarray:
         return np.concatenate([np.asarray(X, dtype=float).ravel(), [T, q]])
 
-    # --- CasADi system ------------------------------------------------------------------
+    # --- the equations ------------------------------------------------------------------
     def _build(self) -> None:
         n, d, N = self.n, self.ncol, self.ntst
-        npar = self.f.size1_in(1)
-        if self.f.size1_in(0) != n:
-            raise ValueError(f"vector field has {self.f.size1_in(0)} states, mesh built for {n}")
-        u = ca.MX.sym("u", self.size)
-        p = ca.MX.sym("p", npar)
-        ref = ca.MX.sym("ref", self.size)
-        X = ca.reshape(u[: self.n_x], n, N * (d + 1))  # column (i*(d+1)+j) = x_ij
-        T, q = u[self.n_x], u[self.n_x + 1]
-        sel = np.zeros(npar)
-        sel[self.free] = 1.0
-        pq = p * (1 - sel) + q * sel
-        coll_cols = [i * (d + 1) + r for i in range(N) for r in range(1, d + 1)]
-        Xc = X[:, coll_cols]
-        F = self.f.map(N * d)(Xc, ca.repmat(pq, 1, N * d))
-        Cm, Dm = ca.DM(self.C), ca.DM(self.D)
-        Xr = ca.reshape(ref[: self.n_x], n, N * (d + 1))
-        eqs, phase = [], 0
-        for i in range(N):
-            Xi = X[:, i * (d + 1): (i + 1) * (d + 1)]
-            deriv = ca.mtimes(Xi, Cm[:, 1:])  # n x d: dx/dtau at the Gauss points
-            eqs.append(ca.vec(deriv - self.h[i] * T * F[:, i * d: (i + 1) * d]))
-            nxt = X[:, ((i + 1) % N) * (d + 1)]
-            eqs.append(ca.mtimes(Xi, Dm) - nxt)
-            Xri = Xr[:, i * (d + 1): (i + 1) * (d + 1)]
-            dref = ca.mtimes(Xri, Cm[:, 1:])  # h_i x_ref'(s) at the Gauss points
-            w = ca.DM(self.B[1:])
-            phase += ca.sum1(ca.mtimes(Xi[:, 1:] * dref, w))
-        G = ca.vertcat(*eqs, phase)
-        self._res = ca.Function("coll_res", [u, p, ref], [G])
-        self._jac = ca.Function("coll_jac", [u, p, ref], [ca.jacobian(G, u)])
+        self.field = VectorField(self.f)
+        if self.field.n != n:
+            raise ValueError(f"vector field has {self.field.n} states, mesh built for {n}")
+        col = np.arange(self.n_x).reshape(N, d + 1, n)
+        row_coll = np.arange(self.n_x).reshape(N, d + 1, n)[:, :d, :]  # [i, r-1, k]
+        row_cont = np.arange(self.n_x).reshape(N, d + 1, n)[:, d, :]  # [i, k]
+        I = np.arange(n)
+        rows, cols, self._const = [], [], []
+        # collocation rows: C[j, r] on the diagonal of every node j ...
+        for j in range(d + 1):
+            for r in range(1, d + 1):
+                rows.append(row_coll[:, r - 1, :].ravel())
+                cols.append(col[:, j, :].ravel())
+                self._const.append(np.full(N * n, self.C[j, r]))
+        # continuity rows: D[j] x_ij - x_(i+1)0
+        for j in range(d + 1):
+            rows.append(row_cont.ravel())
+            cols.append(col[:, j, :].ravel())
+            self._const.append(np.full(N * n, self.D[j]))
+        rows.append(row_cont.ravel())
+        cols.append(col[(np.arange(N) + 1) % N, 0, :].ravel())
+        self._const.append(np.full(N * n, -1.0))
+        n_const = sum(len(c) for c in self._const)
+        # ... minus h T f_x(x_ir) blocks, the T and q columns, the phase row
+        blk_r = row_coll[:, :, :, None] + 0 * I[None, None, None, :]  # [i, r, k, k']
+        blk_c = col[:, 1:, None, :] + 0 * I[None, None, :, None]
+        rows += [blk_r.ravel(), row_coll.ravel(), row_coll.ravel(), np.full(N * d * n, self.n_x)]
+        cols += [blk_c.ravel(), np.full(N * d * n, self.n_x), np.full(N * d * n, self.n_x + 1),
+                 col[:, 1:, :].ravel()]
+        self._rows = np.concatenate(rows)
+        self._cols = np.concatenate(cols)
+        self._const = np.concatenate(self._const)
+        self._n_const = n_const
         self._rows_per_interval = n * (d + 1)
 
+    def _pieces(self, u: np.ndarray, p: np.ndarray):
+        X = self.states(u)
+        T, q = float(u[self.n_x]), float(u[self.n_x + 1])
+        pq = np.array(p, dtype=float)
+        pq[self.free] = q
+        Xc = X[:, 1:, :].reshape(-1, self.n)
+        return X, T, pq, Xc
+
+    def _phase_weights(self, ref: np.ndarray) -> np.ndarray:
+        """B_r x_ref'(tau_r) h_i-free weights [ntst, ncol, n] of the phase condition."""
+        Xr = self.states(ref)
+        dref = np.einsum("jr,ijk->irk", self.C[:, 1:], Xr)
+        return self.B[None, 1:, None] * dref
+
     def residual(self, u: np.ndarray, p: np.ndarray, ref: np.ndarray) -> np.ndarray:
-        return np.asarray(self._res(u, p, ref)).ravel()
+        """G(u) [size-1]: collocation and continuity rows per interval, then the phase."""
+        X, T, pq, Xc = self._pieces(u, p)
+        N, d, n = self.ntst, self.ncol, self.n
+        F = self.field.values(Xc, pq).reshape(N, d, n)
+        coll = np.einsum("jr,ijk->irk", self.C[:, 1:], X) - self.h[:, None, None] * T * F
+        cont = np.einsum("j,ijk->ik", self.D, X) - X[(np.arange(N) + 1) % N, 0, :]
+        phase = float(np.sum(self._phase_weights(ref) * X[:, 1:, :]))
+        return np.append(np.concatenate([coll.reshape(N, d * n), cont], axis=1).ravel(), phase)
 
     def jacobian(self, u: np.ndarray, p: np.ndarray, ref: np.ndarray) -> sps.csc_matrix:
         """Sparse Jacobian [size-1, size] of the residual in u (incl. T and q columns)."""
-        J = self._jac(u, p, ref)
-        return _to_scipy(J)
+        X, T, pq, Xc = self._pieces(u, p)
+        A = self.field.jac_x(Xc, pq)  # [N d, n, n]
+        F = self.field.values(Xc, pq)
+        Fq = self.field.jac_p(Xc, pq, self.free)
+        hh = np.repeat(self.h, self.ncol)[:, None]
+        data = np.concatenate([self._const, (-hh[:, :, None] * T * A).ravel(),
+                               (-hh * F).ravel(), (-hh * T * Fq).ravel(),
+                               self._phase_weights(ref).ravel()])
+        return sps.csc_matrix((data, (self._rows, self._cols)), shape=(self.n_x + 1, self.size))
 
     # --- Floquet multipliers by condensation ---------------------------------------------
-    def monodromy(self, J: sps.spmatrix) -> np.ndarray:
-        """Monodromy matrix [n, n] from the collocation Jacobian J (see module docstring)."""
-        n, d = self.n, self.ncol
-        J = sps.csr_matrix(J)
-        M = np.eye(n)
-        for i in range(self.ntst):
-            r0 = i * self._rows_per_interval
-            coll = slice(r0, r0 + n * d)
-            cont = slice(r0 + n * d, r0 + n * (d + 1))
-            c0 = i * (d + 1) * n
-            start = slice(c0, c0 + n)
-            inner = slice(c0 + n, c0 + (d + 1) * n)
-            A0 = J[coll, start].toarray()
-            Ai = J[coll, inner].toarray()
-            B0 = J[cont, start].toarray()
-            Bi = J[cont, inner].toarray()
-            Mi = B0 - Bi @ np.linalg.solve(Ai, A0)
+    def monodromy(self, u: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """Monodromy matrix [n, n] of the cycle u by condensation (module docstring)."""
+        X, T, pq, Xc = self._pieces(u, p)
+        n, d, N = self.n, self.ncol, self.ntst
+        A = self.field.jac_x(Xc, pq).reshape(N, d, n, n)
+        eye = np.eye(n)
+        inner = np.einsum("jr,ab->rajb", self.C[1:, 1:], eye)[None].repeat(N, axis=0)
+        for r in range(d):
+            inner[:, r, :, r, :] -= self.h[:, None, None] * T * A[:, r]
+        inner = inner.reshape(N, d * n, d * n)
+        start = np.kron(self.C[0, 1:][:, None], eye)  # d n x n
+        Dint = np.kron(self.D[1:][None, :], eye)  # n x d n
+        sol = np.linalg.solve(inner, np.broadcast_to(start, (N, d * n, n)))
+        Ms = self.D[0] * eye - Dint @ sol
+        M = eye
+        for Mi in Ms:
             M = Mi @ M
         return M
 
@@ -205,14 +271,6 @@ class CollocationSystem:
     def l2_weights(self) -> np.ndarray:
         """Quadrature weights [ntst, ncol+1] of int_0^1 (.) ds on the nodes (0 at starts)."""
         return self.h[:, None] * self.B[None, :]
-
-
-def _to_scipy(J: ca.DM) -> sps.csc_matrix:
-    sp = J.sparsity()
-    colind = np.array(sp.colind())
-    row = np.array(sp.row())
-    data = np.array(J.nonzeros())
-    return sps.csc_matrix((data, row, colind), shape=J.shape)
 
 
 def uniform_mesh(ntst: int) -> np.ndarray:
@@ -285,9 +343,9 @@ def newton(system: CollocationSystem, u0: np.ndarray, p: np.ndarray, ref: np.nda
                            f"(last max|G| = {norm:.3g})")
 
 
-def floquet_multipliers(system: CollocationSystem, J: sps.spmatrix) -> np.ndarray:
+def floquet_multipliers(system: CollocationSystem, u: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Floquet multipliers, sorted by distance from 1 (the first is the trivial one)."""
-    mu = np.linalg.eigvals(system.monodromy(J))
+    mu = np.linalg.eigvals(system.monodromy(u, p))
     return mu[np.argsort(np.abs(mu - 1.0))]
 
 
@@ -295,4 +353,4 @@ def make_system(model, n: int, ntst: int = DEFAULT_NTST, ncol: int = DEFAULT_NCO
                 free: int = 0, mesh: Sequence[float] | None = None) -> CollocationSystem:
     """A :class:`CollocationSystem` for a compiled model (or a CasADi ``f(x, p)``)."""
     mesh = uniform_mesh(ntst) if mesh is None else np.asarray(mesh, dtype=float)
-    return CollocationSystem(vector_field_of(model), n, mesh, ncol, free)
+    return CollocationSystem(model, n, mesh, ncol, free)

@@ -1,0 +1,578 @@
+"""Limit-cycle branches: start, one-parameter continuation, Floquet stability, LPC/PD/NS points.
+
+A branch is started either
+
+* from a **Hopf point** of the free parameter: the small cycle x* + eps Re(q e^{i w t}),
+  T = 2 pi / w, is corrected with the amplitude of its projection on the eigenvector fixed
+  (eps is the psi amplitude, ``hopf_amplitude``) and the parameter free, so a sub- or
+  supercritical start both converge; or
+* from a **settled time-integration cycle**: ``simulate`` with the full record, the period
+  between the last two upward mean crossings of psi, the states interpolated onto the mesh,
+  then Newton at the fixed parameter.
+
+It is then continued by pseudo-arclength (:mod:`.continuation`, sparse Newton on the
+collocation system of :mod:`.collocation`), with the phase reference moved to every
+accepted point. At every point the Floquet multipliers are computed; the branch reports
+folds of cycles (LPC: the parameter turns), period doubling (a real multiplier through -1)
+and torus (Neimark-Sacker: a complex pair through the unit circle) points, each located on
+the branch. A corrector failure ends the branch with its status and the last good point.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import continuation as cont
+from .collocation import (DEFAULT_NCOL, DEFAULT_NTST, CollocationError, CollocationSystem,
+                          floquet_multipliers, make_system, newton)
+
+#: kinds of special points on a cycle branch
+SPECIAL_KINDS = ("hopf", "LPC", "PD", "NS")
+
+
+class CycleError(RuntimeError):
+    """A cycle branch could not be started (no cycle found at the start)."""
+
+
+@dataclass(frozen=True)
+class CycleSettings:
+    """Discretization and continuation settings of a cycle branch.
+
+    ntst, ncol: mesh intervals and Gauss points per interval; h0, h_min, h_max: arclength
+    steps in scaled units (a unit is roughly the start cycle's size in x, its period in T and
+    ``param_scale`` in the parameter); max_steps: points after the start; tol: corrector
+    max|G|; hopf_amplitude: psi amplitude [rad] of the start cycle at a Hopf point;
+    param_scale: parameter change [SI] counted as one arclength unit (default: |value|, at
+    least 1); multiplier_tol: |mu| > 1 + tol counts as unstable (raised to 10 x the trivial
+    multiplier's error where that is larger).
+    """
+
+    ntst: int = DEFAULT_NTST
+    ncol: int = DEFAULT_NCOL
+    h0: float = 0.02
+    h_min: float = 1e-6
+    h_max: float = 0.2
+    max_steps: int = 100
+    tol: float = 1e-9
+    hopf_amplitude: float = 1e-3
+    param_scale: float | None = None
+    multiplier_tol: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if self.ntst < 4:
+            raise ValueError(f"ntst = {self.ntst} is outside its valid range [4, inf)")
+        if not 1 <= self.ncol <= 7:
+            raise ValueError(f"ncol = {self.ncol} is outside its valid range [1, 7]")
+        if self.max_steps < 1:
+            raise ValueError(f"max_steps = {self.max_steps} is outside its valid range [1, inf)")
+        if not 0 < self.hopf_amplitude < 0.5:
+            raise ValueError(f"hopf_amplitude = {self.hopf_amplitude} rad is outside (0, 0.5)")
+        if self.param_scale is not None and not self.param_scale > 0:
+            raise ValueError(f"param_scale = {self.param_scale} is outside (0, inf)")
+
+    def continuation(self) -> cont.ContinuationSettings:
+        return cont.ContinuationSettings(h0=self.h0, h_min=self.h_min, h_max=self.h_max,
+                                         max_steps=self.max_steps, tol=self.tol)
+
+
+class CycleProblem:
+    """The collocation system of one model at base parameters ``p`` with ``free`` varying.
+
+    ``residual(u)``/``jacobian(u)`` (u = [nodes, T, q]) use the current phase reference
+    ``ref``; Jacobian, Floquet multipliers and amplitudes of the last points are cached.
+    """
+
+    def __init__(self, model, p, free: str, settings: CycleSettings | None = None,
+                 mesh=None, state_names=None):
+        self.model = model
+        self.settings = settings or CycleSettings()
+        self.p = np.asarray(p, dtype=float).copy()
+        names = list(getattr(model, "param_names", []))
+        if names and free not in names:
+            raise ValueError(f"free parameter {free!r} is not a parameter of {model.name}; "
+                             f"its parameters are {names}")
+        self.free = free
+        self.i_free = names.index(free) if names else int(free)
+        self.state_names = list(state_names or getattr(model, "state_names"))
+        self.n = len(self.state_names)
+        self.system: CollocationSystem = make_system(
+            model, self.n, self.settings.ntst, self.settings.ncol, self.i_free, mesh)
+        self.ref: np.ndarray | None = None
+        self._cache: dict[bytes, tuple] = {}
+
+    # --- the equations -------------------------------------------------------------------
+    def residual(self, u: np.ndarray) -> np.ndarray:
+        return self.system.residual(u, self.p, self.ref)
+
+    def jacobian(self, u: np.ndarray):
+        return self._point(u)[0]
+
+    def _point(self, u: np.ndarray):
+        key = np.asarray(u, dtype=float).tobytes() + self.ref.tobytes()
+        if key not in self._cache:
+            if len(self._cache) > 8:
+                self._cache.clear()
+            J = self.system.jacobian(u, self.p, self.ref)
+            self._cache[key] = (J, None)
+        return self._cache[key]
+
+    def multipliers(self, u: np.ndarray) -> np.ndarray:
+        """Floquet multipliers at u, the trivial one (closest to 1) first."""
+        key = np.asarray(u, dtype=float).tobytes() + self.ref.tobytes()
+        J, mu = self._point(u)
+        if mu is None:
+            mu = floquet_multipliers(self.system, u, self.p)
+            self._cache[key] = (J, mu)
+        return mu
+
+    def set_reference(self, u: np.ndarray) -> None:
+        self.ref = np.asarray(u, dtype=float).copy()
+
+    # --- views of a point ----------------------------------------------------------------
+    def period(self, u: np.ndarray) -> float:
+        return float(u[self.system.n_x])
+
+    def parameter(self, u: np.ndarray) -> float:
+        return float(u[-1])
+
+    def profile(self, u: np.ndarray, per_interval: int = 8) -> tuple[np.ndarray, np.ndarray]:
+        """(s [k], x [k, n]) on a fine grid of one period (s in [0, 1))."""
+        s = np.linspace(0.0, 1.0, self.system.ntst * per_interval, endpoint=False)
+        return s, self.system.evaluate(u, s)
+
+    def amplitudes(self, u: np.ndarray) -> np.ndarray:
+        """Half peak-to-peak of every state over the cycle [state units]."""
+        x = self.profile(u)[1]
+        return 0.5 * (x.max(axis=0) - x.min(axis=0))
+
+    def scale(self, u: np.ndarray, state_scale: np.ndarray) -> np.ndarray:
+        """Continuation scale of u: RMS-per-node state scales, period, parameter."""
+        nodes = self.system.ntst * (self.system.ncol + 1)
+        xs = np.tile(np.maximum(state_scale, 1e-12), nodes) * math.sqrt(nodes)
+        ps = self.settings.param_scale or max(abs(self.parameter(u)), 1.0)
+        return np.concatenate([xs, [self.period(u), ps]])
+
+
+# --- starting a branch -------------------------------------------------------------------
+def _equilibrium(model, p: np.ndarray) -> np.ndarray:
+    from ..linear.equilibrium import solve_equilibrium
+
+    return solve_equilibrium(model, p)
+
+
+def hopf_eigenpair(model, p: np.ndarray, x_eq: np.ndarray | None = None):
+    """(omega [rad/s], q [n]) of the eigenvalue pair closest to the imaginary axis at p."""
+    x_eq = _equilibrium(model, p) if x_eq is None else x_eq
+    lam, vec = np.linalg.eig(model.jac_x(x_eq, p))
+    osc = np.flatnonzero(lam.imag > 1e-9)
+    if osc.size == 0:
+        raise CycleError("no oscillatory eigenvalue pair at the Hopf point")
+    k = osc[np.argmin(np.abs(lam.real[osc]))]
+    return float(lam[k].imag), vec[:, k]
+
+
+def start_at_hopf(problem: CycleProblem, hopf_value: float, amplitude: float | None = None
+                  ) -> np.ndarray:
+    """A corrected small cycle (u) next to the Hopf point at ``free`` = ``hopf_value``.
+
+    The projection of the cycle's deviation from the equilibrium onto the eigenvector
+    orbit v(s) = Re(q e^{2 pi i s}) (|q_psi| = 1) is fixed to ``amplitude`` [rad of psi],
+    with the parameter free, then one fixed-parameter correction is made.
+    """
+    sysm, model = problem.system, problem.model
+    amplitude = amplitude or problem.settings.hopf_amplitude
+    p = problem.p.copy()
+    p[problem.i_free] = hopf_value
+    x_eq = _equilibrium(model, p)
+    omega, q = hopf_eigenpair(model, p, x_eq)
+    ipsi = problem.state_names.index("psi") if "psi" in problem.state_names else 0
+    q = q / q[ipsi] if abs(q[ipsi]) > 1e-12 * np.abs(q).max() else q / np.abs(q).max()
+    s = sysm.times()
+    V = np.real(q[None, None, :] * np.exp(2j * np.pi * s)[..., None])
+    u0 = sysm.pack(x_eq[None, None, :] + amplitude * V, 2 * np.pi / omega, hopf_value)
+    problem.set_reference(u0)
+    w = sysm.l2_weights()[..., None] * V
+    row = np.concatenate([w.ravel(), [0.0, 0.0]])
+    target = float(row @ u0)
+    try:
+        u, _, _ = newton(sysm, u0, p, problem.ref, extra=(row, target), fix_q=False,
+                         tol=problem.settings.tol, max_iter=20)
+    except CollocationError as exc:
+        raise CycleError(f"no cycle next to the Hopf point {problem.free} = {hopf_value:.6g}: "
+                         f"{exc}") from None
+    problem.set_reference(u)
+    return u
+
+
+def period_from_samples(t: np.ndarray, psi: np.ndarray) -> tuple[float, int, int]:
+    """(period [s], i0, i1) between the last two upward crossings of psi's mean.
+
+    Raises :class:`CycleError` when psi crosses its mean fewer than three times.
+    """
+    c = psi - psi.mean()
+    up = np.flatnonzero((c[:-1] < 0) & (c[1:] >= 0))
+    if up.size < 3:
+        raise CycleError("the response does not oscillate in the final window (fewer than 3 "
+                         "upward mean crossings of psi)")
+    tc = t[up] - c[up] * (t[up + 1] - t[up]) / (c[up + 1] - c[up])
+    return float(tc[-1] - tc[-2]), int(up[-2]), int(up[-1] + 1)
+
+
+def start_from_simulation(problem: CycleProblem, t_end: float = 30.0, window: float = 2.0,
+                          psi0: float = 0.02, x0=None) -> tuple[np.ndarray, object]:
+    """A corrected cycle (u) from a settled run at the problem's parameters, and the run.
+
+    The run uses the shimmy protocol (``simulate``: psi(0) = ``psi0`` [rad], ``t_end`` [s])
+    with the full record over its last ``window`` seconds.
+    """
+    from ..nonlinear.simulate import SimulationOptions, simulate
+
+    opts = SimulationOptions(t_end=t_end, window=window, psi0=psi0, reltol=1e-9, abstol=1e-11,
+                             sample_rate=2000.0)
+    run = simulate(problem.model, problem.p, opts, x0=x0)
+    if run.status != "ok":
+        raise CycleError(f"the time integration ended '{run.status}': {run.message}")
+    w = run.window_mask()
+    t, x = run.t[w], run.x[:, w]
+    ipsi = problem.state_names.index("psi")
+    T, i0, i1 = period_from_samples(t, x[ipsi])
+    if 0.5 * np.ptp(x[ipsi]) < 1e-6:
+        raise CycleError("the response settled to the equilibrium (psi amplitude < 1e-6 rad)")
+    sysm = problem.system
+    X = sysm.from_samples(t[i0:i1 + 1], x[:, i0:i1 + 1].T, T)
+    u0 = sysm.pack(X, T, problem.p[problem.i_free])
+    problem.set_reference(u0)
+    try:
+        u, _, _ = newton(sysm, u0, problem.p, problem.ref, tol=problem.settings.tol, max_iter=20)
+    except CollocationError as exc:
+        raise CycleError(f"the simulated cycle did not converge on the mesh: {exc}") from None
+    problem.set_reference(u)
+    return u, run
+
+
+# --- the branch result -------------------------------------------------------------------
+@dataclass
+class SpecialPoint:
+    """A located point of a cycle branch: kind in SPECIAL_KINDS, parameter, period, amps."""
+
+    kind: str
+    index: int  # the branch point before it
+    parameter: float
+    period: float
+    amplitudes: list[float]
+    multipliers: list[complex] = field(default_factory=list)
+    located: bool = True
+
+
+@dataclass
+class CycleBranch:
+    """One continued branch of limit cycles (SI units; arrays over the m points).
+
+    parameter [m] of ``free``; period [m] s; amplitudes [m, n] (half peak-to-peak of each
+    state); multipliers [m, n] (complex, trivial one first); n_unstable [m] (multipliers
+    outside the unit circle besides the trivial one); stable [m]; iterations [m] (Newton);
+    profiles [m, nodes, n] node values and mesh [ntst+1] (a restart point);
+    trivial_error [m] = |mu_trivial - 1| (discretization check).
+    """
+
+    model: str
+    model_hash: str
+    free: str
+    state_names: list[str]
+    parameter: np.ndarray
+    period: np.ndarray
+    amplitudes: np.ndarray
+    multipliers: np.ndarray
+    n_unstable: np.ndarray
+    iterations: np.ndarray
+    trivial_error: np.ndarray
+    profiles: np.ndarray
+    mesh: np.ndarray
+    ncol: int
+    status: str
+    message: str
+    start: str
+    params: dict[str, float] = field(default_factory=dict)
+    special: list[SpecialPoint] = field(default_factory=list)
+    elapsed: float = 0.0
+
+    @property
+    def stable(self) -> np.ndarray:
+        return self.n_unstable == 0
+
+    @property
+    def failed(self) -> bool:
+        return self.status in cont.FAILED
+
+    @property
+    def last_good(self) -> dict:
+        """The last converged cycle: parameter, period and amplitudes by state."""
+        return {self.free: float(self.parameter[-1]), "period": float(self.period[-1]),
+                **{n: float(a) for n, a in zip(self.state_names, self.amplitudes[-1], strict=True)}}
+
+    def amplitude(self, state: str) -> np.ndarray:
+        return self.amplitudes[:, self.state_names.index(state)]
+
+    def __len__(self) -> int:
+        return len(self.parameter)
+
+    def summary(self) -> str:
+        lines = [f"{self.model}: {len(self)} cycles, {self.free} in [{self.parameter.min():.6g}, "
+                 f"{self.parameter.max():.6g}], start {self.start}, status {self.status}"
+                 + (f" ({self.message})" if self.message else "")]
+        for sp_ in self.special:
+            amp = ", ".join(f"{n} {a:.4g}" for n, a in zip(self.state_names, sp_.amplitudes,
+                                                            strict=True) if n in ("psi", "delta"))
+            lines.append(f"  {sp_.kind:4s} at {self.free} = {sp_.parameter:.8g}, T = "
+                         f"{sp_.period:.6g} s, {amp}" + ("" if sp_.located else " (not located)"))
+        lg = self.last_good
+        lines.append(f"  last good point: {self.free} = {lg[self.free]:.8g}, T = {lg['period']:.6g} s")
+        return "\n".join(lines)
+
+    # --- files -------------------------------------------------------------------------
+    def to_dataset(self):
+        import xarray as xr
+
+        mu = self.multipliers
+        data = {
+            "parameter": ("point", self.parameter, {"long_name": self.free}),
+            "period": ("point", self.period, {"units": "s"}),
+            "amplitude": (("point", "state"), self.amplitudes),
+            "multiplier_real": (("point", "multiplier"), mu.real),
+            "multiplier_imag": (("point", "multiplier"), mu.imag),
+            "n_unstable": ("point", self.n_unstable.astype(np.int64)),
+            "iterations": ("point", self.iterations.astype(np.int64)),
+            "trivial_error": ("point", self.trivial_error),
+            "profile": (("point", "node", "state"), self.profiles),
+            "mesh": ("mesh_point", self.mesh),
+        }
+        attrs = {"model": self.model, "model_hash": self.model_hash, "free": self.free,
+                 "ncol": self.ncol, "status": self.status, "message": self.message,
+                 "start": self.start, "elapsed": self.elapsed,
+                 "special": json.dumps([_special_json(s) for s in self.special]),
+                 **{f"p_{k}": float(v) for k, v in self.params.items()}}
+        return xr.Dataset(data, coords={"state": self.state_names}, attrs=attrs)
+
+    def save(self, path: str | Path) -> Path:
+        """NetCDF (``.nc``) with the model hash and parameters as attributes."""
+        path = Path(path)
+        if path.suffix != ".nc":
+            raise ValueError(f"cycle branch path {path}: suffix must be .nc")
+        self.to_dataset().to_netcdf(path, engine="h5netcdf")
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> CycleBranch:
+        import xarray as xr
+
+        with xr.open_dataset(path, engine="h5netcdf") as ds:
+            ds = ds.load()
+        a = ds.attrs
+        special = [SpecialPoint(s["kind"], s["index"], s["parameter"], s["period"],
+                                s["amplitudes"], [complex(*m) for m in s["multipliers"]],
+                                s["located"]) for s in json.loads(a["special"])]
+        return cls(a["model"], a["model_hash"], a["free"], [str(s) for s in ds["state"].values],
+                   ds["parameter"].values, ds["period"].values, ds["amplitude"].values,
+                   ds["multiplier_real"].values + 1j * ds["multiplier_imag"].values,
+                   ds["n_unstable"].values, ds["iterations"].values, ds["trivial_error"].values,
+                   ds["profile"].values, ds["mesh"].values, int(a["ncol"]), a["status"],
+                   a["message"], a["start"],
+                   {k[2:]: float(v) for k, v in a.items() if k.startswith("p_")}, special,
+                   float(a["elapsed"]))
+
+    def plot(self, path: str | Path | None = None, states=("psi", "delta"), overlay=None):
+        """Bifurcation diagram (:func:`..figures.bifurcation_figures.plot_cycle_branches`)."""
+        from ..figures.bifurcation_figures import plot_cycle_branches
+
+        return plot_cycle_branches([self], path, states=states, overlay=overlay)
+
+
+def _special_json(s: SpecialPoint) -> dict:
+    return {"kind": s.kind, "index": s.index, "parameter": s.parameter, "period": s.period,
+            "amplitudes": list(map(float, s.amplitudes)),
+            "multipliers": [[float(m.real), float(m.imag)] for m in s.multipliers],
+            "located": s.located}
+
+
+# --- continuation ------------------------------------------------------------------------
+def _n_unstable(mu: np.ndarray, tol: float) -> int:
+    tol = max(tol, 10 * abs(mu[0] - 1.0))
+    return int(np.sum(np.abs(mu[1:]) > 1 + tol))
+
+
+def _pd_monitor(mu: np.ndarray) -> float:
+    return float(np.real(np.prod(mu[1:] + 1.0)))
+
+
+def _ns_monitor(mu: np.ndarray) -> float:
+    m = mu[1:]
+    out = 1.0 + 0j
+    for i in range(len(m)):
+        for j in range(i + 1, len(m)):
+            out *= m[i] * m[j] - 1.0
+    return float(np.real(out))
+
+
+def continue_cycles(problem: CycleProblem, u0: np.ndarray, direction: float | np.ndarray = 1.0,
+                    lower: float = -np.inf, upper: float = np.inf, start: str = "",
+                    state_scale: np.ndarray | None = None, progress: bool | str = False,
+                    hopf_value: float | None = None) -> CycleBranch:
+    """Continue the cycle u0 in the free parameter within [lower, upper] (SI).
+
+    ``direction``: +1/-1 for the parameter to grow/shrink first, or a full direction vector
+    in u. ``state_scale`` [state units]: per-state sizes of the arclength (default: the
+    start cycle's amplitudes, floored at 1e-3 of their maximum ratio to the psi scale).
+    """
+    import time
+
+    t0 = time.perf_counter()
+    sysm = problem.system
+    problem.set_reference(u0)
+    if state_scale is None:
+        amp = problem.amplitudes(u0)
+        state_scale = np.maximum(amp, 1e-3 * amp.max() + 1e-15)
+    scale = problem.scale(u0, np.asarray(state_scale, dtype=float))
+    if np.isscalar(direction):
+        dvec = np.zeros(sysm.size)
+        dvec[-1] = float(direction)
+    else:
+        dvec = np.asarray(direction, dtype=float)
+    lo = np.full(sysm.size, -np.inf)
+    hi = np.full(sysm.size, np.inf)
+    lo[-1], hi[-1] = lower, upper
+    lo[sysm.n_x] = 0.0  # a period must stay positive
+    tol = problem.settings.multiplier_tol
+    monitors = {"PD": lambda u: _pd_monitor(problem.multipliers(u)),
+                "NS": lambda u: _ns_monitor(problem.multipliers(u))}
+    kept: list[np.ndarray] = []
+
+    def keep(u):
+        kept.append(np.array(u))
+        problem.set_reference(u)
+
+    br = cont.continue_branch(problem.residual, problem.jacobian, u0, direction=dvec,
+                              settings=problem.settings.continuation(), scale=scale, lower=lo,
+                              upper=hi, monitors=monitors, progress=progress, on_point=keep)
+    pts = br.points
+    mus = []
+    for u in pts:
+        problem.set_reference(u)
+        mus.append(problem.multipliers(u))
+    mus = np.array(mus)
+    special: list[SpecialPoint] = []
+    if hopf_value is not None:
+        special.append(SpecialPoint("hopf", 0, float(hopf_value), problem.period(pts[0]),
+                                    [0.0] * problem.n, [], True))
+    special += _locate_special(problem, br, mus)
+    special.sort(key=lambda s: (s.index, s.kind))
+    return CycleBranch(
+        model=getattr(problem.model, "name", "f"), model_hash=getattr(problem.model, "hash", ""),
+        free=problem.free, state_names=problem.state_names,
+        parameter=pts[:, -1].copy(), period=pts[:, sysm.n_x].copy(),
+        amplitudes=np.array([problem.amplitudes(u) for u in pts]), multipliers=mus,
+        n_unstable=np.array([_n_unstable(m, tol) for m in mus]),
+        iterations=np.array(br.newton_iterations), trivial_error=np.abs(mus[:, 0] - 1.0),
+        profiles=np.array([sysm.states(u).reshape(-1, problem.n) for u in pts]),
+        mesh=sysm.mesh.copy(), ncol=sysm.ncol, status=br.status, message=br.message,
+        start=start, params=dict(zip(getattr(problem.model, "param_names", []),
+                                     map(float, problem.p), strict=False)),
+        special=special, elapsed=time.perf_counter() - t0)
+
+
+def _locate_special(problem: CycleProblem, br: cont.Branch, mus: np.ndarray) -> list[SpecialPoint]:
+    """LPC (parameter component of the tangent changes sign), PD and NS (monitors)."""
+    out = []
+    tq = br.tangents[:, -1]
+    events = [cont.Event("LPC", int(i)) for i in np.flatnonzero(np.sign(tq[:-1]) * np.sign(tq[1:]) < 0)]
+    for e in br.events:
+        if e.name == "NS" and not _complex_pair_near_circle(mus[e.index], mus[e.index + 1]):
+            continue  # a neutral saddle (real mu_i mu_j = 1), not a torus bifurcation
+        events.append(e)
+    for e in events:
+        problem.set_reference(br.points[e.index])
+        if e.name == "LPC":
+            t_i = br.tangents[e.index]
+            s = br.scale
+
+            def monitor(u, t_i=t_i, s=s):
+                J = cont._scale_columns(problem.jacobian(u), s)
+                return float(cont.null_tangent(J, t_i)[-1])
+        else:
+            fun = _pd_monitor if e.name == "PD" else _ns_monitor
+
+            def monitor(u, fun=fun):
+                return fun(problem.multipliers(u))
+        res = cont.locate_event(problem.residual, problem.jacobian, br, e, monitor)
+        u = res.u if res.converged else br.points[e.index]
+        out.append(SpecialPoint(e.name, e.index, problem.parameter(u), problem.period(u),
+                                list(map(float, problem.amplitudes(u))),
+                                list(problem.multipliers(u)), bool(res.converged)))
+    return out
+
+
+def _complex_pair_near_circle(mu_a: np.ndarray, mu_b: np.ndarray) -> bool:
+    both = np.concatenate([mu_a[1:], mu_b[1:]])
+    near = both[np.abs(np.abs(both) - 1) < 0.5]
+    return bool(np.any(np.abs(near.imag) > 1e-6))
+
+
+def cycle_branch(model, p, free: str, start: str = "simulation", hopf_value: float | None = None,
+                 lower: float = -np.inf, upper: float = np.inf, direction: float = 1.0,
+                 settings: CycleSettings | None = None, t_end: float = 30.0,
+                 progress: bool | str = False) -> CycleBranch:
+    """A cycle branch of ``model`` at parameters ``p`` [np] in parameter ``free``.
+
+    ``start="simulation"``: from the settled run at p (``t_end`` [s]); ``start="hopf"``: from
+    the Hopf point at ``free`` = ``hopf_value`` (first Hopf point of the free parameter
+    nearest to p[free] from the linear boundary when None); continued in ``direction``
+    within [lower, upper].
+    """
+    problem = CycleProblem(model, p, free, settings)
+    if start == "simulation":
+        u0, _ = start_from_simulation(problem, t_end=t_end)
+        return continue_cycles(problem, u0, direction, lower, upper,
+                               start=f"simulation at {free} = {problem.p[problem.i_free]:.6g}",
+                               progress=progress)
+    if start != "hopf":
+        raise ValueError(f"start = {start!r} must be 'simulation' or 'hopf'")
+    if hopf_value is None:
+        hopf_value = nearest_hopf(model, problem.p, free, lower, upper)
+    u0 = start_at_hopf(problem, hopf_value)
+    # continue away from the Hopf point: the amplitude must grow
+    dvec = u0 - problem.system.pack(
+        np.broadcast_to(_equilibrium(model, _with(problem.p, problem.i_free, hopf_value)),
+                        problem.system.states(u0).shape), problem.period(u0), hopf_value)
+    ipsi = problem.state_names.index("psi")
+    scale = np.abs(hopf_eigenpair(model, _with(problem.p, problem.i_free, hopf_value))[1])
+    scale = scale / scale[ipsi] * 0.1  # arclength unit ~ a 0.1 rad torsion cycle
+    return continue_cycles(problem, u0, dvec, lower, upper,
+                           start=f"Hopf point at {free} = {hopf_value:.8g}", progress=progress,
+                           state_scale=scale, hopf_value=hopf_value)
+
+
+def _with(p: np.ndarray, i: int, value: float) -> np.ndarray:
+    q = np.array(p, dtype=float)
+    q[i] = value
+    return q
+
+
+def nearest_hopf(model, p: np.ndarray, free: str, lower: float = -np.inf,
+                 upper: float = np.inf) -> float:
+    """The Hopf crossing of ``free`` nearest to p[free] (linear boundary, torsional or lateral)."""
+    from ..linear.boundary import default_locate_range, stability_boundary
+
+    i = model.param_names.index(free)
+    other = "Fz" if free != "Fz" else "V"
+    lo, hi = default_locate_range(free, p[i])
+    lo, hi = max(lo, lower), min(hi, upper)
+    res = stability_boundary(model, [p[model.param_names.index(other)]], along=other, locate=free,
+                             p=p, locate_range=(lo, hi))
+    osc = [c for c in res.crossings if c.frequency_hz > 0]
+    if not osc:
+        raise CycleError(f"no Hopf point of {free} in [{lo:g}, {hi:g}] at the given parameters")
+    return float(min(osc, key=lambda c: abs(c.value - p[i])).value)
