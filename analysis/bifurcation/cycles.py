@@ -31,6 +31,8 @@ from . import continuation as cont
 from .collocation import (DEFAULT_NCOL, DEFAULT_NTST, CollocationError, CollocationSystem,
                           floquet_multipliers, make_system, newton)
 
+HOPF_FLIP = "passed through a Hopf point (the cycle shrank to the equilibrium)"
+HOPF_SMALL = "reached a Hopf point (cycle amplitude below hopf_amplitude / 2)"
 #: kinds of special points on a cycle branch
 SPECIAL_KINDS = ("hopf", "LPC", "PD", "NS")
 
@@ -100,6 +102,8 @@ class CycleProblem:
         self.i_free = names.index(free) if names else int(free)
         self.state_names = list(state_names or getattr(model, "state_names"))
         self.n = len(self.state_names)
+        rot = [self.state_names.index(k) for k in ("psi", "delta") if k in self.state_names]
+        self.rotations = rot or list(range(self.n))  # the DoF whose amplitude sizes a cycle
         self.system: CollocationSystem = make_system(
             model, self.n, self.settings.ntst, self.settings.ncol, self.i_free, mesh)
         self.ref: np.ndarray | None = None
@@ -150,6 +154,19 @@ class CycleProblem:
         x = self.profile(u)[1]
         return 0.5 * (x.max(axis=0) - x.min(axis=0))
 
+    def size(self, u: np.ndarray) -> float:
+        """The larger amplitude of psi and delta [rad] (of all states for other models)."""
+        return float(np.max(self.amplitudes(u)[self.rotations]))
+
+    def correlation(self, u: np.ndarray, v: np.ndarray) -> float:
+        """L2 product over one period of the deviations of two cycles from their means."""
+        w = self.system.l2_weights()[..., None]
+        a, b = self.system.states(u), self.system.states(v)
+        a = a - np.sum(w * a, axis=(0, 1))
+        b = b - np.sum(w * b, axis=(0, 1))
+        sc = np.maximum(np.abs(b).max(axis=(0, 1)), 1e-300)
+        return float(np.sum(w * (a / sc) * (b / sc)))
+
     def scale(self, u: np.ndarray, state_scale: np.ndarray) -> np.ndarray:
         """Continuation scale of u: RMS-per-node state scales, period, parameter."""
         nodes = self.system.ntst * (self.system.ncol + 1)
@@ -181,8 +198,8 @@ def start_at_hopf(problem: CycleProblem, hopf_value: float, amplitude: float | N
     """A corrected small cycle (u) next to the Hopf point at ``free`` = ``hopf_value``.
 
     The projection of the cycle's deviation from the equilibrium onto the eigenvector
-    orbit v(s) = Re(q e^{2 pi i s}) (|q_psi| = 1) is fixed to ``amplitude`` [rad of psi],
-    with the parameter free, then one fixed-parameter correction is made.
+    orbit v(s) = Re(q e^{2 pi i s}) is fixed to ``amplitude`` [rad] (q scaled so that the
+    larger of |q_psi|, |q_delta| is 1), with the parameter free.
     """
     sysm, model = problem.system, problem.model
     amplitude = amplitude or problem.settings.hopf_amplitude
@@ -190,8 +207,8 @@ def start_at_hopf(problem: CycleProblem, hopf_value: float, amplitude: float | N
     p[problem.i_free] = hopf_value
     x_eq = _equilibrium(model, p)
     omega, q = hopf_eigenpair(model, p, x_eq)
-    ipsi = problem.state_names.index("psi") if "psi" in problem.state_names else 0
-    q = q / q[ipsi] if abs(q[ipsi]) > 1e-12 * np.abs(q).max() else q / np.abs(q).max()
+    rot = problem.rotations
+    q = q / q[rot[int(np.argmax(np.abs(q[rot])))]]
     s = sysm.times()
     V = np.real(q[None, None, :] * np.exp(2j * np.pi * s)[..., None])
     u0 = sysm.pack(x_eq[None, None, :] + amplitude * V, 2 * np.pi / omega, hopf_value)
@@ -449,15 +466,26 @@ def continue_cycles(problem: CycleProblem, u0: np.ndarray, direction: float | np
     tol = problem.settings.multiplier_tol
     monitors = {"PD": lambda u: _pd_monitor(problem.multipliers(u)),
                 "NS": lambda u: _ns_monitor(problem.multipliers(u))}
-    kept: list[np.ndarray] = []
+    end_amp = 0.5 * problem.settings.hopf_amplitude
 
-    def keep(u):
-        kept.append(np.array(u))
-        problem.set_reference(u)
+    last = {"u": u0}
+
+    def at_hopf(u):
+        """The branch shrank onto an equilibrium: it ends at a Hopf point. Passing through
+        one flips the cycle's deviation from its mean (eps -> -eps of the Hopf eigenvector
+        orbit), which the phase condition keeps aligned otherwise."""
+        flipped = problem.correlation(u, last["u"]) < 0
+        last["u"] = u
+        if flipped:
+            return HOPF_FLIP
+        return HOPF_SMALL if problem.size(u) < end_amp else None
 
     br = cont.continue_branch(problem.residual, problem.jacobian, u0, direction=dvec,
                               settings=problem.settings.continuation(), scale=scale, lower=lo,
-                              upper=hi, monitors=monitors, progress=progress, on_point=keep)
+                              upper=hi, monitors=monitors, progress=progress,
+                              on_point=problem.set_reference, stop=at_hopf)
+    if br.status == "stopped" and br.message == HOPF_FLIP:  # drop the point past the Hopf point
+        br = _drop_last(br)
     pts = br.points
     mus = []
     for u in pts:
@@ -469,6 +497,10 @@ def continue_cycles(problem: CycleProblem, u0: np.ndarray, direction: float | np
         special.append(SpecialPoint("hopf", 0, float(hopf_value), problem.period(pts[0]),
                                     [0.0] * problem.n, [], True))
     special += _locate_special(problem, br, mus)
+    status = br.status
+    if status == "stopped" and br.message in (HOPF_FLIP, HOPF_SMALL):
+        status = "hopf"
+        special.append(_end_hopf(problem, pts[-1], len(pts) - 1))
     special.sort(key=lambda s: (s.index, s.kind))
     return CycleBranch(
         model=getattr(problem.model, "name", "f"), model_hash=getattr(problem.model, "hash", ""),
@@ -478,7 +510,7 @@ def continue_cycles(problem: CycleProblem, u0: np.ndarray, direction: float | np
         n_unstable=np.array([_n_unstable(m, tol) for m in mus]),
         iterations=np.array(br.newton_iterations), trivial_error=np.abs(mus[:, 0] - 1.0),
         profiles=np.array([sysm.states(u).reshape(-1, problem.n) for u in pts]),
-        mesh=sysm.mesh.copy(), ncol=sysm.ncol, status=br.status, message=br.message,
+        mesh=sysm.mesh.copy(), ncol=sysm.ncol, status=status, message=br.message,
         start=start, params=dict(zip(getattr(problem.model, "param_names", []),
                                      map(float, problem.p), strict=False)),
         special=special, elapsed=time.perf_counter() - t0)
@@ -515,6 +547,28 @@ def _locate_special(problem: CycleProblem, br: cont.Branch, mus: np.ndarray) -> 
     return out
 
 
+def _drop_last(br: cont.Branch) -> cont.Branch:
+    return cont.Branch(br.points[:-1], br.tangents[:-1], br.arclength[:-1], br.status,
+                       br.message, br.newton_iterations[:-1],
+                       {k: v[:-1] for k, v in br.monitors.items()},
+                       [e for e in br.events if e.index + 1 < len(br.points) - 1], br.scale)
+
+
+def _end_hopf(problem: CycleProblem, u: np.ndarray, index: int) -> SpecialPoint:
+    """The Hopf point where a branch ended (small cycle u): refined by the linear boundary
+    within +-2 % of the end parameter for compiled models, else the end value (unlocated)."""
+    value, located = problem.parameter(u), False
+    if getattr(problem.model, "param_names", None):
+        try:
+            value = nearest_hopf(problem.model, _with(problem.p, problem.i_free, value),
+                                 problem.free, 0.98 * value, 1.02 * value)
+            located = True
+        except (CycleError, ValueError):
+            pass
+    return SpecialPoint("hopf", index, float(value), problem.period(u),
+                        [0.0] * problem.n, [], located)
+
+
 def _complex_pair_near_circle(mu_a: np.ndarray, mu_b: np.ndarray) -> bool:
     both = np.concatenate([mu_a[1:], mu_b[1:]])
     near = both[np.abs(np.abs(both) - 1) < 0.5]
@@ -547,9 +601,8 @@ def cycle_branch(model, p, free: str, start: str = "simulation", hopf_value: flo
     dvec = u0 - problem.system.pack(
         np.broadcast_to(_equilibrium(model, _with(problem.p, problem.i_free, hopf_value)),
                         problem.system.states(u0).shape), problem.period(u0), hopf_value)
-    ipsi = problem.state_names.index("psi")
     scale = np.abs(hopf_eigenpair(model, _with(problem.p, problem.i_free, hopf_value))[1])
-    scale = scale / scale[ipsi] * 0.1  # arclength unit ~ a 0.1 rad torsion cycle
+    scale = scale / scale[problem.rotations].max() * 0.1  # arclength unit ~ a 0.1 rad cycle
     return continue_cycles(problem, u0, dvec, lower, upper,
                            start=f"Hopf point at {free} = {hopf_value:.8g}", progress=progress,
                            state_scale=scale, hopf_value=hopf_value)
