@@ -176,42 +176,35 @@ class CycleProblem:
 
 
 # --- starting a branch -------------------------------------------------------------------
-def _equilibrium(model, p: np.ndarray) -> np.ndarray:
-    from ..linear.equilibrium import solve_equilibrium
-
-    return solve_equilibrium(model, p)
-
-
 def hopf_eigenpair(model, p: np.ndarray, x_eq: np.ndarray | None = None):
     """(omega [rad/s], q [n]) of the eigenvalue pair closest to the imaginary axis at p."""
-    x_eq = _equilibrium(model, p) if x_eq is None else x_eq
+    from ..linear.equilibrium import solve_equilibrium
+
+    x_eq = solve_equilibrium(model, p) if x_eq is None else x_eq
     lam, vec = np.linalg.eig(model.jac_x(x_eq, p))
     osc = np.flatnonzero(lam.imag > 1e-9)
     if osc.size == 0:
-        raise CycleError("no oscillatory eigenvalue pair at the Hopf point")
+        raise CycleError("no oscillatory eigenvalue pair at these parameters")
     k = osc[np.argmin(np.abs(lam.real[osc]))]
     return float(lam[k].imag), vec[:, k]
 
 
-def start_at_hopf(problem: CycleProblem, hopf_value: float, amplitude: float | None = None
-                  ) -> np.ndarray:
-    """A corrected small cycle (u) next to the Hopf point at ``free`` = ``hopf_value``.
+def start_at_hopf(problem: CycleProblem, hopf, amplitude: float | None = None) -> np.ndarray:
+    """A corrected small cycle (u) next to a Hopf point (:class:`.hopf.HopfPoint`).
 
     The projection of the cycle's deviation from the equilibrium onto the eigenvector
     orbit v(s) = Re(q e^{2 pi i s}) is fixed to ``amplitude`` [rad] (q scaled so that the
     larger of |q_psi|, |q_delta| is 1), with the parameter free.
     """
-    sysm, model = problem.system, problem.model
+    sysm = problem.system
     amplitude = amplitude or problem.settings.hopf_amplitude
-    p = problem.p.copy()
-    p[problem.i_free] = hopf_value
-    x_eq = _equilibrium(model, p)
-    omega, q = hopf_eigenpair(model, p, x_eq)
+    p = np.array(hopf.p, dtype=float)
+    value = float(p[problem.i_free])
     rot = problem.rotations
-    q = q / q[rot[int(np.argmax(np.abs(q[rot])))]]
+    q = hopf.q / hopf.q[rot[int(np.argmax(np.abs(hopf.q[rot])))]]
     s = sysm.times()
     V = np.real(q[None, None, :] * np.exp(2j * np.pi * s)[..., None])
-    u0 = sysm.pack(x_eq[None, None, :] + amplitude * V, 2 * np.pi / omega, hopf_value)
+    u0 = sysm.pack(hopf.x[None, None, :] + amplitude * V, 2 * np.pi / hopf.omega, value)
     problem.set_reference(u0)
     w = sysm.l2_weights()[..., None] * V
     row = np.concatenate([w.ravel(), [0.0, 0.0]])
@@ -220,7 +213,7 @@ def start_at_hopf(problem: CycleProblem, hopf_value: float, amplitude: float | N
         u, _, _ = newton(sysm, u0, p, problem.ref, extra=(row, target), fix_q=False,
                          tol=problem.settings.tol, max_iter=20)
     except CollocationError as exc:
-        raise CycleError(f"no cycle next to the Hopf point {problem.free} = {hopf_value:.6g}: "
+        raise CycleError(f"no cycle next to the Hopf point {problem.free} = {value:.6g}: "
                          f"{exc}") from None
     problem.set_reference(u)
     return u
@@ -452,7 +445,7 @@ def continue_cycles(problem: CycleProblem, u0: np.ndarray, direction: float | np
     problem.set_reference(u0)
     if state_scale is None:
         amp = problem.amplitudes(u0)
-        state_scale = np.maximum(amp, 1e-3 * amp.max() + 1e-15)
+        state_scale = np.maximum(amp, 1e-6 * amp.max() + 1e-15)
     scale = problem.scale(u0, np.asarray(state_scale, dtype=float))
     if np.isscalar(direction):
         dvec = np.zeros(sysm.size)
@@ -555,16 +548,15 @@ def _drop_last(br: cont.Branch) -> cont.Branch:
 
 
 def _end_hopf(problem: CycleProblem, u: np.ndarray, index: int) -> SpecialPoint:
-    """The Hopf point where a branch ended (small cycle u): refined by the linear boundary
-    within +-2 % of the end parameter for compiled models, else the end value (unlocated)."""
+    """The Hopf point where a branch ended (small cycle u): refined by Newton on the Hopf
+    system if that lands within 2 % of the end parameter, else the end value (unlocated)."""
     value, located = problem.parameter(u), False
-    if getattr(problem.model, "param_names", None):
-        try:
-            value = nearest_hopf(problem.model, _with(problem.p, problem.i_free, value),
-                                 problem.free, 0.98 * value, 1.02 * value)
-            located = True
-        except (CycleError, ValueError):
-            pass
+    try:
+        hopf = nearest_hopf(problem.model, _with(problem.p, problem.i_free, value), problem.free)
+        if abs(hopf.p[problem.i_free] - value) <= 0.02 * max(abs(value), 1e-12):
+            value, located = float(hopf.p[problem.i_free]), True
+    except CycleError:
+        pass
     return SpecialPoint("hopf", index, float(value), problem.period(u),
                         [0.0] * problem.n, [], located)
 
@@ -582,9 +574,8 @@ def cycle_branch(model, p, free: str, start: str = "simulation", hopf_value: flo
     """A cycle branch of ``model`` at parameters ``p`` [np] in parameter ``free``.
 
     ``start="simulation"``: from the settled run at p (``t_end`` [s]); ``start="hopf"``: from
-    the Hopf point at ``free`` = ``hopf_value`` (first Hopf point of the free parameter
-    nearest to p[free] from the linear boundary when None); continued in ``direction``
-    within [lower, upper].
+    the Hopf point refined from ``free`` = ``hopf_value`` (default p[free]); continued in
+    ``direction`` (simulation start) within [lower, upper].
     """
     problem = CycleProblem(model, p, free, settings)
     if start == "simulation":
@@ -594,18 +585,48 @@ def cycle_branch(model, p, free: str, start: str = "simulation", hopf_value: flo
                                progress=progress)
     if start != "hopf":
         raise ValueError(f"start = {start!r} must be 'simulation' or 'hopf'")
-    if hopf_value is None:
-        hopf_value = nearest_hopf(model, problem.p, free, lower, upper)
-    u0 = start_at_hopf(problem, hopf_value)
+    q0 = _with(problem.p, problem.i_free, problem.p[problem.i_free] if hopf_value is None
+               else hopf_value)
+    hopf = nearest_hopf(model, q0, free)
+    u0 = start_at_hopf(problem, hopf)
     # continue away from the Hopf point: the amplitude must grow
-    dvec = u0 - problem.system.pack(
-        np.broadcast_to(_equilibrium(model, _with(problem.p, problem.i_free, hopf_value)),
-                        problem.system.states(u0).shape), problem.period(u0), hopf_value)
-    scale = np.abs(hopf_eigenpair(model, _with(problem.p, problem.i_free, hopf_value))[1])
-    scale = scale / scale[problem.rotations].max() * 0.1  # arclength unit ~ a 0.1 rad cycle
-    return continue_cycles(problem, u0, dvec, lower, upper,
-                           start=f"Hopf point at {free} = {hopf_value:.8g}", progress=progress,
-                           state_scale=scale, hopf_value=hopf_value)
+    value = float(hopf.p[problem.i_free])
+    eq = np.broadcast_to(hopf.x, problem.system.states(u0).shape)
+    dvec = u0 - problem.system.pack(eq, problem.period(u0), value)
+    scale = np.abs(hopf.q) / np.abs(hopf.q[problem.rotations]).max()
+    scale = 0.1 * np.maximum(scale, 1e-6)  # arclength unit ~ a 0.1 rad cycle
+    branch = continue_cycles(problem, u0, dvec, lower, upper,
+                             start=f"Hopf point at {free} = {value:.10g} ({hopf.mode}, "
+                                   f"{hopf.criticality}, l1 = {hopf.l1:.4g})",
+                             progress=progress, state_scale=scale, hopf_value=value)
+    return branch
+
+
+def point_u(branch: CycleBranch, i: int) -> np.ndarray:
+    """The unknown vector u = [nodes, T, q] of branch point i (for a problem on its mesh)."""
+    return np.concatenate([branch.profiles[i].ravel(), [branch.period[i], branch.parameter[i]]])
+
+
+def cycle_at(problem: CycleProblem, branch: CycleBranch, value: float,
+             stable_only: bool = False) -> np.ndarray:
+    """The branch's cycle at ``free`` = ``value`` exactly: Newton at fixed parameter from the
+    nearest branch point (the nearest stable one with ``stable_only``). ``problem`` must be
+    on the branch's mesh (``CycleProblem(..., mesh=branch.mesh)``)."""
+    cand = np.flatnonzero(branch.stable) if stable_only else np.arange(len(branch))
+    if cand.size == 0:
+        raise CycleError("the branch has no stable cycle")
+    i = int(cand[np.argmin(np.abs(branch.parameter[cand] - value))])
+    u0 = point_u(branch, i)
+    u0[-1] = value
+    problem.set_reference(u0)
+    p = _with(problem.p, problem.i_free, value)
+    try:
+        u, _, _ = newton(problem.system, u0, p, problem.ref, tol=problem.settings.tol, max_iter=20)
+    except CollocationError as exc:
+        raise CycleError(f"no cycle at {problem.free} = {value:g} next to branch point {i}: "
+                         f"{exc}") from None
+    problem.set_reference(u)
+    return u
 
 
 def _with(p: np.ndarray, i: int, value: float) -> np.ndarray:
@@ -614,18 +635,14 @@ def _with(p: np.ndarray, i: int, value: float) -> np.ndarray:
     return q
 
 
-def nearest_hopf(model, p: np.ndarray, free: str, lower: float = -np.inf,
-                 upper: float = np.inf) -> float:
-    """The Hopf crossing of ``free`` nearest to p[free] (linear boundary, torsional or lateral)."""
-    from ..linear.boundary import default_locate_range, stability_boundary
+def nearest_hopf(model, p: np.ndarray, free: str):
+    """The Hopf point of ``free`` next to p (:func:`.hopf.refine_hopf`: Newton on the
+    extended system from the complex pair nearest to the imaginary axis at p)."""
+    from .hopf import HopfError, refine_hopf
 
-    i = model.param_names.index(free)
-    other = "Fz" if free != "Fz" else "V"
-    lo, hi = default_locate_range(free, p[i])
-    lo, hi = max(lo, lower), min(hi, upper)
-    res = stability_boundary(model, [p[model.param_names.index(other)]], along=other, locate=free,
-                             p=p, locate_range=(lo, hi))
-    osc = [c for c in res.crossings if c.frequency_hz > 0]
-    if not osc:
-        raise CycleError(f"no Hopf point of {free} in [{lo:g}, {hi:g}] at the given parameters")
-    return float(min(osc, key=lambda c: abs(c.value - p[i])).value)
+    try:
+        omega = hopf_eigenpair(model, p)[0]
+        return refine_hopf(model, p, free, eigenvalue=complex(0.0, omega))
+    except (HopfError, np.linalg.LinAlgError, RuntimeError) as exc:
+        raise CycleError(f"no Hopf point of {free} near {free} = "
+                         f"{p[model.param_names.index(free)]:.6g}: {exc}") from None
