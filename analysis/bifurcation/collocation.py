@@ -162,7 +162,7 @@ class CollocationSystem:
         col = np.arange(self.n_x).reshape(N, d + 1, n)
         row_coll = np.arange(self.n_x).reshape(N, d + 1, n)[:, :d, :]  # [i, r-1, k]
         row_cont = np.arange(self.n_x).reshape(N, d + 1, n)[:, d, :]  # [i, k]
-        I = np.arange(n)
+        k_idx = np.arange(n)
         rows, cols, self._const = [], [], []
         # collocation rows: C[j, r] on the diagonal of every node j ...
         for j in range(d + 1):
@@ -180,8 +180,8 @@ class CollocationSystem:
         self._const.append(np.full(N * n, -1.0))
         n_const = sum(len(c) for c in self._const)
         # ... minus h T f_x(x_ir) blocks, the T and q columns, the phase row
-        blk_r = row_coll[:, :, :, None] + 0 * I[None, None, None, :]  # [i, r, k, k']
-        blk_c = col[:, 1:, None, :] + 0 * I[None, None, :, None]
+        blk_r = row_coll[:, :, :, None] + 0 * k_idx[None, None, None, :]  # [i, r, k, k']
+        blk_c = col[:, 1:, None, :] + 0 * k_idx[None, None, :, None]
         rows += [blk_r.ravel(), row_coll.ravel(), row_coll.ravel(), np.full(N * d * n, self.n_x)]
         cols += [blk_c.ravel(), np.full(N * d * n, self.n_x), np.full(N * d * n, self.n_x + 1),
                  col[:, 1:, :].ravel()]

@@ -28,8 +28,15 @@ from pathlib import Path
 import numpy as np
 
 from . import continuation as cont
-from .collocation import (DEFAULT_NCOL, DEFAULT_NTST, CollocationError, CollocationSystem,
-                          floquet_multipliers, make_system, newton)
+from .collocation import (
+    DEFAULT_NCOL,
+    DEFAULT_NTST,
+    CollocationError,
+    CollocationSystem,
+    floquet_multipliers,
+    make_system,
+    newton,
+)
 
 HOPF_FLIP = "passed through a Hopf point (the cycle shrank to the equilibrium)"
 HOPF_SMALL = "reached a Hopf point (cycle amplitude below hopf_amplitude / 2)"
@@ -48,7 +55,8 @@ class CycleSettings:
     ntst, ncol: mesh intervals and Gauss points per interval; h0, h_min, h_max: arclength
     steps in scaled units (a unit is roughly the start cycle's size in x, its period in T and
     ``param_scale`` in the parameter); max_steps: points after the start; tol: corrector
-    max|G|; hopf_amplitude: psi amplitude [rad] of the start cycle at a Hopf point;
+    max|G|; start_tol: Newton step tolerance of the start cycle (relative);
+    hopf_amplitude: psi (or delta) amplitude [rad] of the start cycle at a Hopf point;
     param_scale: parameter change [SI] counted as one arclength unit (default: |value|, at
     least 1); multiplier_tol: |mu| > 1 + tol counts as unstable (raised to 10 x the trivial
     multiplier's error where that is larger).
@@ -61,6 +69,7 @@ class CycleSettings:
     h_max: float = 0.2
     max_steps: int = 100
     tol: float = 1e-9
+    start_tol: float = 1e-10
     hopf_amplitude: float = 1e-3
     param_scale: float | None = None
     multiplier_tol: float = 1e-6
@@ -100,7 +109,7 @@ class CycleProblem:
                              f"its parameters are {names}")
         self.free = free
         self.i_free = names.index(free) if names else int(free)
-        self.state_names = list(state_names or getattr(model, "state_names"))
+        self.state_names = list(state_names or model.state_names)
         self.n = len(self.state_names)
         rot = [self.state_names.index(k) for k in ("psi", "delta") if k in self.state_names]
         self.rotations = rot or list(range(self.n))  # the DoF whose amplitude sizes a cycle
@@ -211,7 +220,7 @@ def start_at_hopf(problem: CycleProblem, hopf, amplitude: float | None = None) -
     target = float(row @ u0)
     try:
         u, _, _ = newton(sysm, u0, p, problem.ref, extra=(row, target), fix_q=False,
-                         tol=problem.settings.tol, max_iter=20)
+                         tol=problem.settings.start_tol, max_iter=20)
     except CollocationError as exc:
         raise CycleError(f"no cycle next to the Hopf point {problem.free} = {value:.6g}: "
                          f"{exc}") from None
@@ -258,7 +267,8 @@ def start_from_simulation(problem: CycleProblem, t_end: float = 30.0, window: fl
     u0 = sysm.pack(X, T, problem.p[problem.i_free])
     problem.set_reference(u0)
     try:
-        u, _, _ = newton(sysm, u0, problem.p, problem.ref, tol=problem.settings.tol, max_iter=20)
+        u, _, _ = newton(sysm, u0, problem.p, problem.ref, tol=problem.settings.start_tol,
+                         max_iter=20)
     except CollocationError as exc:
         raise CycleError(f"the simulated cycle did not converge on the mesh: {exc}") from None
     problem.set_reference(u)
@@ -621,7 +631,8 @@ def cycle_at(problem: CycleProblem, branch: CycleBranch, value: float,
     problem.set_reference(u0)
     p = _with(problem.p, problem.i_free, value)
     try:
-        u, _, _ = newton(problem.system, u0, p, problem.ref, tol=problem.settings.tol, max_iter=20)
+        u, _, _ = newton(problem.system, u0, p, problem.ref, tol=problem.settings.start_tol,
+                         max_iter=20)
     except CollocationError as exc:
         raise CycleError(f"no cycle at {problem.free} = {value:g} next to branch point {i}: "
                          f"{exc}") from None

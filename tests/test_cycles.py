@@ -1,0 +1,122 @@
+"""Limit cycles by collocation: closed forms of normal forms, time integration, failures."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nlgshimmy.analysis.bifurcation.cycles import (
+    CycleBranch,
+    CycleProblem,
+    CycleSettings,
+    cycle_at,
+    cycle_branch,
+    start_from_simulation,
+)
+from nlgshimmy.analysis.nonlinear.simulate import SimulationOptions, simulate
+
+
+@pytest.mark.parametrize("c3", [-1.0, 1.0])
+def test_stuart_landau_cycles_match_closed_forms(normal_forms, c3):
+    """Radius sqrt(-mu/c3), period 2 pi / (omega + b3 r^2), multiplier exp(-2 mu T)."""
+    m = normal_forms("stuart_landau")
+    omega, b3 = 2.0, 0.5
+    p = m.param_vector(mu=0.0, omega=omega, c3=c3, b3=b3)
+    settings = CycleSettings(ntst=20, max_steps=40, h_max=0.3)
+    br = cycle_branch(m, p, "mu", start="hopf", lower=-0.5, upper=0.5, settings=settings)
+    assert br.status in ("bounds", "max_steps") and len(br) > 20
+    mu = br.parameter
+    assert np.all(mu * c3 < 0)  # supercritical: mu > 0; subcritical: mu < 0
+    r = np.sqrt(-mu / c3)
+    assert np.allclose(br.amplitude("x"), r, rtol=1e-5, atol=1e-9)  # interpolant between nodes
+    T = 2 * np.pi / (omega + b3 * r**2)
+    assert np.allclose(br.period, T, rtol=1e-7)
+    assert np.max(br.trivial_error) < 1e-6
+    assert np.allclose(br.multipliers[:, 1].real, np.exp(-2 * mu * T), rtol=1e-6)
+    assert np.all(br.stable == (c3 < 0))
+    assert br.special[0].kind == "hopf" and abs(br.special[0].parameter) < 1e-10
+
+
+def test_bautin_fold_of_cycles(normal_forms):
+    """Subcritical Hopf (c3 > 0, c5 < 0): the branch folds at mu = c3^2 / (4 c5), r^2 =
+    -c3 / (2 c5), and turns stable there."""
+    m = normal_forms("bautin")
+    c3, c5 = 0.2, -1.0
+    p = m.param_vector(mu=0.0, omega=1.0, c3=c3, c5=c5)
+    br = cycle_branch(m, p, "mu", start="hopf", lower=-0.5, upper=0.5,
+                      settings=CycleSettings(ntst=20, max_steps=60, h_max=0.3))
+    folds = [s for s in br.special if s.kind == "LPC"]
+    assert len(folds) == 1 and folds[0].located
+    assert folds[0].parameter == pytest.approx(c3**2 / (4 * c5), rel=1e-7)
+    assert folds[0].amplitudes[0] == pytest.approx(np.sqrt(-c3 / (2 * c5)), rel=1e-5)
+    i = folds[0].index
+    assert not br.stable[max(i - 1, 0)] and br.stable[i + 2]
+
+
+def test_floquet_multipliers_match_variational_monodromy(compiled):
+    """nonlinear5: condensation multipliers vs a central-difference monodromy of CVODES."""
+    import casadi as ca
+
+    m = compiled("nonlinear5")
+    p = m.param_vector(Fz=1e5, V=20.0)
+    pr = CycleProblem(m, p, "V")
+    u, _ = start_from_simulation(pr, t_end=20.0)
+    T = pr.period(u)
+    x0 = pr.system.states(u)[0, 0]
+    F = ca.integrator("flow", "cvodes", m.casadi_function("dae"), 0.0, T,
+                      {"reltol": 1e-12, "abstol": 1e-14})
+    step = 1e-6 * np.maximum(np.abs(pr.amplitudes(u)), 1e-6)
+    M = np.column_stack([
+        (np.asarray(F(x0=x0 + step[k] * e, p=p)["xf"]).ravel()
+         - np.asarray(F(x0=x0 - step[k] * e, p=p)["xf"]).ravel()) / (2 * step[k])
+        for k, e in enumerate(np.eye(m.n_states))])
+    ref = np.sort_complex(np.linalg.eigvals(M))
+    mu = pr.multipliers(u)
+    assert abs(mu[0] - 1) < 1e-6
+    big = ref[np.abs(ref) > 1e-2]
+    for z in big:
+        assert np.min(np.abs(mu - z)) < 1e-4 * max(1.0, abs(z))
+
+
+def test_nonlinear5_cycle_matches_settled_time_integration(compiled):
+    """Stable torsional cycles of the branch from the Hopf point vs 60 s runs (1 %)."""
+    m = compiled("nonlinear5")
+    p = m.param_vector(Fz=1e5, V=8.0)
+    br = cycle_branch(m, p, "V", start="hopf", lower=1.0, upper=100.0)
+    assert br.status == "hopf" and [s.kind for s in br.special].count("hopf") == 2
+    assert br.stable.any()
+    pr = CycleProblem(m, p, "V", mesh=br.mesh)
+    for V in (15.0, 25.0):
+        u = cycle_at(pr, br, V, stable_only=True)
+        assert pr.multipliers(u)[1:].__abs__().max() < 1
+        run = simulate(m, m.param_vector(Fz=1e5, V=V), SimulationOptions(t_end=60.0, window=2.0))
+        assert run.status == "ok"
+        x = run.x[:, run.window_mask()]
+        for k in (m.state_index("psi"), m.state_index("delta")):
+            assert pr.amplitudes(u)[k] == pytest.approx(0.5 * np.ptp(x[k]), rel=0.01)
+
+
+def test_failed_continuation_reports_last_good_point(normal_forms):
+    """A branch whose corrector cannot go on ends 'step_too_small' at its last good cycle."""
+    m = normal_forms("stuart_landau")
+    p = m.param_vector(mu=0.0, omega=1.0, c3=-1.0, b3=0.0)
+    settings = CycleSettings(ntst=8, max_steps=50, h0=0.05, h_max=0.05, h_min=0.02,
+                             tol=1e-30)  # an unreachable corrector tolerance
+    br = cycle_branch(m, p, "mu", start="hopf", lower=-1.0, upper=1.0, settings=settings)
+    assert br.failed and br.status in ("step_too_small", "start_failed")
+    assert br.message
+    good = br.last_good
+    assert good["mu"] == pytest.approx(br.parameter[-1])
+    assert np.isfinite(good["period"])
+
+
+def test_branch_save_load_round_trip(normal_forms, tmp_path):
+    m = normal_forms("bautin")
+    p = m.param_vector(mu=0.0, omega=1.0, c3=0.2, c5=-1.0)
+    br = cycle_branch(m, p, "mu", start="hopf", lower=-0.5, upper=0.5,
+                      settings=CycleSettings(ntst=10, max_steps=15))
+    back = CycleBranch.load(br.save(tmp_path / "b.nc"))
+    assert back.model_hash == m.hash and back.params["c3"] == 0.2
+    assert np.array_equal(back.multipliers, br.multipliers)
+    assert [s.kind for s in back.special] == [s.kind for s in br.special]
+    assert back.status == br.status
