@@ -120,3 +120,26 @@ def test_branch_save_load_round_trip(normal_forms, tmp_path):
     assert np.array_equal(back.multipliers, br.multipliers)
     assert [s.kind for s in back.special] == [s.kind for s in br.special]
     assert back.status == br.status
+
+
+def test_bautin_fold_curve_emanates_from_the_gh_point(normal_forms, tmp_path):
+    """The LPC curve in (mu, c3) is mu = c3^2 / (4 c5): it leaves the GH point (0, 0)
+    tangent to the Hopf line mu = 0."""
+    from nlgshimmy.analysis.bifurcation.cycle_folds import FoldCurve, fold_curve
+
+    m = normal_forms("bautin")
+    c5 = -1.0
+    p = m.param_vector(mu=0.0, omega=1.0, c3=0.2, c5=c5)
+    br = cycle_branch(m, p, "mu", start="hopf", lower=-0.5, upper=0.5,
+                      settings=CycleSettings(ntst=20, max_steps=60, h_max=0.3))
+    lpc = next(s for s in br.special if s.kind == "LPC")
+    fc = fold_curve(m, br, lpc, "c3", (0.02, 0.6))
+    assert fc.status == ("bounds", "bounds") and len(fc) > 10
+    c3 = fc.second_values
+    assert np.allclose(fc.first_values, c3**2 / (4 * c5), rtol=1e-6, atol=1e-10)
+    assert np.allclose(fc.amplitudes[:, 0], np.sqrt(-c3 / (2 * c5)), rtol=1e-4)
+    assert c3.min() == pytest.approx(0.02) and c3.max() == pytest.approx(0.6)
+    coef = np.polyfit(c3, fc.first_values, 2)  # mu(0) = 0 and dmu/dc3(0) = 0: the GH point
+    assert abs(coef[2]) < 1e-8 and abs(coef[1]) < 1e-7
+    back = FoldCurve.load(fc.save(tmp_path / "fold.csv"))
+    assert np.allclose(back.first_values, fc.first_values) and back.status == fc.status

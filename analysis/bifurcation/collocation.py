@@ -227,6 +227,15 @@ class CollocationSystem:
                                self._phase_weights(ref).ravel()])
         return sps.csc_matrix((data, (self._rows, self._cols)), shape=(self.n_x + 1, self.size))
 
+    def param_column(self, u: np.ndarray, p: np.ndarray, k: int) -> np.ndarray:
+        """dG/dp_k [size-1] for any parameter k (zero in continuity and phase rows)."""
+        X, T, pq, Xc = self._pieces(u, p)
+        N, d, n = self.ntst, self.ncol, self.n
+        Fk = self.field.jac_p(Xc, pq, k).reshape(N, d, n)
+        coll = -self.h[:, None, None] * T * Fk
+        out = np.concatenate([coll.reshape(N, d * n), np.zeros((N, n))], axis=1).ravel()
+        return np.append(out, 0.0)
+
     # --- Floquet multipliers by condensation ---------------------------------------------
     def monodromy(self, u: np.ndarray, p: np.ndarray) -> np.ndarray:
         """Monodromy matrix [n, n] of the cycle u by condensation (module docstring)."""

@@ -287,6 +287,7 @@ class SpecialPoint:
     amplitudes: list[float]
     multipliers: list[complex] = field(default_factory=list)
     located: bool = True
+    u: np.ndarray | None = field(default=None, repr=False)  # the cycle (not saved)
 
 
 @dataclass
@@ -345,9 +346,10 @@ class CycleBranch:
         lines = [f"{self.model}: {len(self)} cycles, {self.free} in [{self.parameter.min():.6g}, "
                  f"{self.parameter.max():.6g}], start {self.start}, status {self.status}"
                  + (f" ({self.message})" if self.message else "")]
+        shown = [n for n in self.state_names if n in ("psi", "delta")] or self.state_names
         for sp_ in self.special:
             amp = ", ".join(f"{n} {a:.4g}" for n, a in zip(self.state_names, sp_.amplitudes,
-                                                            strict=True) if n in ("psi", "delta"))
+                                                            strict=True) if n in shown)
             lines.append(f"  {sp_.kind:4s} at {self.free} = {sp_.parameter:.8g}, T = "
                          f"{sp_.period:.6g} s, {amp}" + ("" if sp_.located else " (not located)"))
         lg = self.last_good
@@ -546,7 +548,7 @@ def _locate_special(problem: CycleProblem, br: cont.Branch, mus: np.ndarray) -> 
         u = res.u if res.converged else br.points[e.index]
         out.append(SpecialPoint(e.name, e.index, problem.parameter(u), problem.period(u),
                                 list(map(float, problem.amplitudes(u))),
-                                list(problem.multipliers(u)), bool(res.converged)))
+                                list(problem.multipliers(u)), bool(res.converged), np.array(u)))
     return out
 
 
