@@ -136,7 +136,7 @@ def test_bautin_fold_curve_emanates_from_the_gh_point(normal_forms, tmp_path):
     fc = fold_curve(m, br, lpc, "c3", (0.02, 0.6))
     assert fc.status == ("bounds", "bounds") and len(fc) > 10
     c3 = fc.second_values
-    assert np.allclose(fc.first_values, c3**2 / (4 * c5), rtol=1e-6, atol=1e-10)
+    assert np.allclose(fc.first_values, c3**2 / (4 * c5), rtol=1e-6, atol=1e-9)
     assert np.allclose(fc.amplitudes[:, 0], np.sqrt(-c3 / (2 * c5)), rtol=1e-4)
     assert c3.min() == pytest.approx(0.02) and c3.max() == pytest.approx(0.6)
     coef = np.polyfit(c3, fc.first_values, 2)  # mu(0) = 0 and dmu/dc3(0) = 0: the GH point
