@@ -489,8 +489,9 @@ def continue_cycles(problem: CycleProblem, u0: np.ndarray, direction: float | np
                               settings=problem.settings.continuation(), scale=scale, lower=lo,
                               upper=hi, monitors=monitors, progress=progress,
                               on_point=problem.set_reference, stop=at_hopf)
-    if br.status == "stopped" and br.message == HOPF_FLIP:  # drop the point past the Hopf point
-        br = _drop_last(br)
+    if br.status == "stopped" and (br.message == HOPF_FLIP or (
+            br.message == HOPF_SMALL and problem.size(br.points[-1]) < 0.1 * end_amp)):
+        br = _drop_last(br)  # past the Hopf point, or onto the equilibrium (no cycle)
     pts = br.points
     mus = []
     for u in pts:
