@@ -1,4 +1,4 @@
-"""CLI of the bifurcation analysis: ``hopf``.
+"""CLI of the bifurcation analysis: ``hopf``, ``cycles``, ``atlas``.
 
 ::
 
@@ -12,6 +12,24 @@ crossings ``boundary`` finds; with more than one value, the Hopf curves through 
 continued across [min, max] of P1 x the locate range, with their generalized-Hopf,
 double-Hopf and zero-Hopf points. Writes hopf_points.csv, hopf_curves.csv,
 hopf_special.csv, hopf.json and hopf.png.
+
+::
+
+    nlgshimmy cycles --model NAME [--free V] [--start hopf|simulation] --at VALUE
+                     [--range lo:hi] [--direction up|down] [--ntst N] [--ncol N]
+                     [--max-steps N] [--h-max H] [--check N] [--set ...] --out DIR
+
+A branch of limit cycles in the free parameter, from the Hopf point next to --at or from
+the settled time-integration cycle at --at; Floquet stability, LPC/PD/NS points; writes
+cycles.nc and cycles.png (amplitude diagram, with --check N time integrations overlaid).
+
+::
+
+    nlgshimmy atlas --model NAME [--v-range a:b] [--fz-range a:b] [--slices N] [--workers N]
+                    [--map MAP.nc] [--linear] [--set ...] --out DIR
+
+The stability atlas of a (V, Fz) window: Hopf curves, cycle slices, fold-of-cycles
+curves and regions incl. the bistable ones; writes atlas.nc, atlas.png, atlas.txt.
 """
 
 from __future__ import annotations
@@ -21,7 +39,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..cli import UsageError, add_parser
+from ..cli import UsageError, add_param_args, add_parser, params_from_args
 from .linear import _add_sweep_args, _sweep
 
 
@@ -67,3 +85,181 @@ def register(sub) -> None:
     p.add_argument("--h-max", type=float, default=0.02,
                    help="largest continuation step as a fraction of the window (default 0.02)")
     p.set_defaults(func=_cmd_hopf)
+    register_cycles(sub)
+
+
+def _pair(text: str, option: str) -> tuple[float, float]:
+    try:
+        a, b = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise UsageError(f"{option} expects lo:hi (two numbers), got {text!r}") from None
+    if not a < b:
+        raise UsageError(f"{option}: empty or inverted range {a:g}:{b:g} (need lo < hi)")
+    return a, b
+
+
+def _positive_int(value: int, option: str, low: int = 1) -> int:
+    if value < low:
+        raise UsageError(f"{option} must be >= {low}, got {value}")
+    return value
+
+
+def _cmd_cycles(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    import nlgshimmy
+
+    from ..analysis.bifurcation.cycles import CycleError, CycleSettings, cycle_branch
+    from ..analysis.nonlinear.simulate import SimulationOptions, simulate
+    from .nonlinear import check_no_set_of, output_folder
+
+    check_no_set_of(args.assignments, {args.free: "--at"})
+    model = nlgshimmy.load(args.model)
+    if args.free not in model.param_names:
+        raise UsageError(f"--free {args.free!r} is not a parameter of {model.name}; its parameters "
+                         f"are {model.param_names}")
+    args.assignments = [*args.assignments, f"{args.free}={args.at}"]
+    _, p = params_from_args(args, model)
+    lo, hi = _pair(args.range_, "--range") if args.range_ else (-np.inf, np.inf)
+    if not lo <= args.at <= hi:
+        raise UsageError(f"--at {args.at:g} lies outside --range {lo:g}:{hi:g}")
+    try:
+        settings = CycleSettings(ntst=args.ntst, ncol=args.ncol, max_steps=args.max_steps,
+                                 h_max=args.h_max, h0=min(0.02, args.h_max))
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    out = output_folder(args.out)
+    t0 = time.perf_counter()
+    try:
+        br = cycle_branch(model, p, args.free, start=args.start, lower=lo, upper=hi,
+                          direction=1.0 if args.direction == "up" else -1.0, settings=settings,
+                          progress=f"cycles in {args.free}" if sys.stderr.isatty() else False)
+    except CycleError as exc:
+        print(f"nlgshimmy cycles: error: {exc}", file=sys.stderr)
+        return 1
+    dt = time.perf_counter() - t0
+    overlay = None
+    if args.check:
+        # cycles that a run settles onto within --check-t-end: every other multiplier |mu| <= 0.95
+        settle = np.max(np.abs(br.multipliers[:, 1:]), axis=1) <= 0.95
+        stable = np.flatnonzero(br.stable & settle)
+        if stable.size:
+            pick = stable[np.linspace(0, stable.size - 1, min(args.check, stable.size)).astype(int)]
+            vals, amps = [], {"psi": [], "delta": []}
+            for i in pick:
+                q = p.copy()
+                q[model.param_names.index(args.free)] = br.parameter[i]
+                run = simulate(model, q, SimulationOptions(t_end=args.check_t_end, window=2.0))
+                if run.status != "ok":
+                    continue
+                x = run.x[:, run.window_mask()]
+                vals.append(br.parameter[i])
+                for s in amps:
+                    if s in model.state_names:
+                        amps[s].append(0.5 * np.ptp(x[model.state_index(s)]))
+            overlay = (np.array(vals), {k: np.array(v) for k, v in amps.items() if v})
+    br.save(out / "cycles.nc")
+    br.plot(out / "cycles.png", overlay=overlay)
+    print(br.summary())
+    print(f"{len(br)} cycles in {dt:.2f} s; wrote {out}/cycles.nc, cycles.png")
+    if overlay is not None and len(overlay[0]):
+        k = model.state_index("psi")
+        rel = [abs(br.amplitudes[np.argmin(abs(br.parameter - v)), k] / a - 1)
+               for v, a in zip(overlay[0], overlay[1]["psi"], strict=True)]
+        print(f"time integration ({args.check_t_end:g} s) at {len(rel)} stable cycles: psi "
+              f"amplitudes differ by at most {100 * max(rel):.2f} %")
+    if br.failed:
+        print(f"nlgshimmy cycles: the branch ended '{br.status}': {br.message}; last good point "
+              f"{br.last_good}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _cmd_atlas(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    import nlgshimmy
+
+    from ..analysis.bifurcation.atlas import stability_atlas
+    from ..analysis.linear.boundary import stability_boundary
+    from ..analysis.nonlinear.maps import ShimmyMap
+    from .nonlinear import check_no_set_of, output_folder
+
+    check_no_set_of(args.assignments, {"V": "--v-range", "Fz": "--fz-range"})
+    model = nlgshimmy.load(args.model)
+    for name in ("V", "Fz"):
+        if name not in model.param_names:
+            raise UsageError(f"model {model.name} has no parameter {name}: the atlas is a (V, Fz) map")
+    _, p = params_from_args(args, model)
+    v_range = _pair(args.v_range, "--v-range")
+    fz_range = _pair(args.fz_range, "--fz-range")
+    if v_range[0] <= 0 or fz_range[0] < 0:
+        raise UsageError("--v-range must be > 0 m/s and --fz-range >= 0 N")
+    _positive_int(args.slices, "--slices", 2)
+    _positive_int(args.workers, "--workers")
+    smap = None
+    if args.map:
+        try:
+            smap = ShimmyMap.load(args.map)
+        except (OSError, ValueError) as exc:
+            raise UsageError(f"--map {args.map}: cannot read the map ({exc})") from None
+    refs = {}
+    if args.linear:
+        lin = nlgshimmy.load("linear5")
+        V = np.linspace(*v_range, 60)
+        pl = lin.param_vector(**{n: float(v) for n, v in zip(model.param_names, p, strict=True)
+                                 if n in lin.param_names})
+        refs["linear model (linear5, eq. 27)"] = (V, stability_boundary(lin, V, p=pl).critical())
+    out = output_folder(args.out)
+    t0 = time.perf_counter()
+    atlas = stability_atlas(model, p, v_range, fz_range, n_slices=args.slices,
+                            workers=args.workers, shimmy_map=smap, references=refs,
+                            progress=sys.stderr.isatty())
+    dt = time.perf_counter() - t0
+    atlas.save(out / "atlas.nc")
+    atlas.plot(out / "atlas.png")
+    text = atlas.summary() + f"\ntotal {dt:.1f} s with {args.workers} worker(s)"
+    (out / "atlas.txt").write_text(text + "\n")
+    print(text)
+    print(f"wrote {out}/atlas.nc, atlas.png, atlas.txt")
+    return 0
+
+
+def register_cycles(sub) -> None:
+    p = add_parser(sub, "cycles", help="a branch of limit cycles with Floquet stability (collocation)")
+    p.add_argument("--model", required=True, help="model name (see `nlgshimmy models`)")
+    p.add_argument("--free", default="V", help="the continued parameter (default V)")
+    p.add_argument("--start", choices=("hopf", "simulation"), default="hopf",
+                   help="start at the Hopf point next to --at (default) or at the settled run at --at")
+    p.add_argument("--at", type=float, required=True,
+                   help="value of the free parameter where the branch starts [SI]")
+    p.add_argument("--range", dest="range_", metavar="lo:hi", default=None,
+                   help="bounds of the free parameter [SI] (default unbounded)")
+    p.add_argument("--direction", choices=("up", "down"), default="up",
+                   help="first direction of a branch started from a run (default up)")
+    p.add_argument("--ntst", type=int, default=40, help="collocation mesh intervals (default 40)")
+    p.add_argument("--ncol", type=int, default=4, help="Gauss points per interval (default 4)")
+    p.add_argument("--max-steps", type=int, default=100, help="continuation steps (default 100)")
+    p.add_argument("--h-max", type=float, default=0.2, help="largest scaled step (default 0.2)")
+    p.add_argument("--check", type=int, default=0, metavar="N",
+                   help="overlay N time integrations at stable cycles of the branch (those whose "
+                        "other Floquet multipliers are all <= 0.95 in modulus, so a run settles)")
+    p.add_argument("--check-t-end", type=float, default=60.0,
+                   help="simulated time of each --check run [s] (default 60)")
+    add_param_args(p)
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.set_defaults(func=_cmd_cycles)
+    p = add_parser(sub, "atlas", help="stability atlas of a (V, Fz) window: Hopf and fold curves, regions")
+    p.add_argument("--model", required=True, help="model name (see `nlgshimmy models`)")
+    p.add_argument("--v-range", default="5:100", metavar="a:b", help="V window [m/s] (default 5:100)")
+    p.add_argument("--fz-range", default="1e4:2e5", metavar="a:b",
+                   help="Fz window [N] (default 1e4:2e5, the window of Figs. 12-14)")
+    p.add_argument("--slices", type=int, default=12, help="Fz values with cycle branches (default 12)")
+    p.add_argument("--workers", type=int, default=1, help="processes for the slices (default 1)")
+    p.add_argument("--map", default=None, metavar="MAP.nc",
+                   help="a time-integration map (nlgshimmy map) of the window, drawn beneath")
+    p.add_argument("--linear", action="store_true",
+                   help="also draw the linear model's (linear5) stability boundary")
+    add_param_args(p)
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.set_defaults(func=_cmd_atlas)
