@@ -64,7 +64,7 @@ def _slice(model, p: np.ndarray, fz: float, v_range: tuple[float, float],
         q[model.param_names.index("V")] = c.value
         try:
             br = cycle_branch(model, q, "V", start="hopf", lower=lo, upper=v_range[1],
-                              settings=settings)
+                              settings=settings, hopf_omega=abs(c.eigenvalue.imag))
         except CycleError as exc:
             notes.append(f"Fz = {fz:g}: no branch from the Hopf point at V = {c.value:g}: {exc}")
             continue

@@ -185,13 +185,21 @@ class CycleProblem:
 
 
 # --- starting a branch -------------------------------------------------------------------
+#: pairs with |Re| < UNDAMPED |Im| are undamped modes, never taken as the Hopf pair (the axial
+#: mode of the 9th-order models: its quadratic orifice damper has no linear damping)
+UNDAMPED = 1e-6
+
+
 def hopf_eigenpair(model, p: np.ndarray, x_eq: np.ndarray | None = None):
-    """(omega [rad/s], q [n]) of the eigenvalue pair closest to the imaginary axis at p."""
+    """(omega [rad/s], q [n]) of the pair closest to the imaginary axis at p (undamped
+    pairs, |Re| < ``UNDAMPED`` |Im|, only if there is no other)."""
     from ..linear.equilibrium import solve_equilibrium
 
     x_eq = solve_equilibrium(model, p) if x_eq is None else x_eq
     lam, vec = np.linalg.eig(model.jac_x(x_eq, p))
     osc = np.flatnonzero(lam.imag > 1e-9)
+    damped = osc[np.abs(lam.real[osc]) >= UNDAMPED * np.abs(lam.imag[osc])]
+    osc = damped if damped.size else osc  # exactly at a Hopf point only undamped pairs remain
     if osc.size == 0:
         raise CycleError("no oscillatory eigenvalue pair at these parameters")
     k = osc[np.argmin(np.abs(lam.real[osc]))]
@@ -457,7 +465,7 @@ def continue_cycles(problem: CycleProblem, u0: np.ndarray, direction: float | np
     problem.set_reference(u0)
     if state_scale is None:
         amp = problem.amplitudes(u0)
-        state_scale = np.maximum(amp, 1e-6 * amp.max() + 1e-15)
+        state_scale = np.maximum(amp, 1e-2 * amp.max() + 1e-15)
     scale = problem.scale(u0, np.asarray(state_scale, dtype=float))
     if np.isscalar(direction):
         dvec = np.zeros(sysm.size)
@@ -583,11 +591,12 @@ def _complex_pair_near_circle(mu_a: np.ndarray, mu_b: np.ndarray) -> bool:
 def cycle_branch(model, p, free: str, start: str = "simulation", hopf_value: float | None = None,
                  lower: float = -np.inf, upper: float = np.inf, direction: float = 1.0,
                  settings: CycleSettings | None = None, t_end: float = 30.0,
-                 progress: bool | str = False) -> CycleBranch:
+                 progress: bool | str = False, hopf_omega: float | None = None) -> CycleBranch:
     """A cycle branch of ``model`` at parameters ``p`` [np] in parameter ``free``.
 
     ``start="simulation"``: from the settled run at p (``t_end`` [s]); ``start="hopf"``: from
-    the Hopf point refined from ``free`` = ``hopf_value`` (default p[free]); continued in
+    the Hopf point refined from ``free`` = ``hopf_value`` (default p[free]) and the pair of
+    frequency ``hopf_omega`` [rad/s] (default: see :func:`hopf_eigenpair`); continued in
     ``direction`` (simulation start) within [lower, upper].
     """
     problem = CycleProblem(model, p, free, settings)
@@ -600,14 +609,17 @@ def cycle_branch(model, p, free: str, start: str = "simulation", hopf_value: flo
         raise ValueError(f"start = {start!r} must be 'simulation' or 'hopf'")
     q0 = _with(problem.p, problem.i_free, problem.p[problem.i_free] if hopf_value is None
                else hopf_value)
-    hopf = nearest_hopf(model, q0, free)
+    hopf = nearest_hopf(model, q0, free, hopf_omega)
     u0 = start_at_hopf(problem, hopf)
     # continue away from the Hopf point: the amplitude must grow
     value = float(hopf.p[problem.i_free])
     eq = np.broadcast_to(hopf.x, problem.system.states(u0).shape)
     dvec = u0 - problem.system.pack(eq, problem.period(u0), value)
+    # arclength unit ~ a 0.1 rad cycle; states the eigenvector hardly moves (e.g. eta of a
+    # lateral mode, excited at second order) get at least 1 % of that, else their small
+    # nonlinear motion would dominate the arclength and stall the branch
     scale = np.abs(hopf.q) / np.abs(hopf.q[problem.rotations]).max()
-    scale = 0.1 * np.maximum(scale, 1e-6)  # arclength unit ~ a 0.1 rad cycle
+    scale = 0.1 * np.maximum(scale, 1e-2)
     branch = continue_cycles(problem, u0, dvec, lower, upper,
                              start=f"Hopf point at {free} = {value:.10g} ({hopf.mode}, "
                                    f"{hopf.criticality}, l1 = {hopf.l1:.4g})",
@@ -649,13 +661,14 @@ def _with(p: np.ndarray, i: int, value: float) -> np.ndarray:
     return q
 
 
-def nearest_hopf(model, p: np.ndarray, free: str):
+def nearest_hopf(model, p: np.ndarray, free: str, omega: float | None = None):
     """The Hopf point of ``free`` next to p (:func:`.hopf.refine_hopf`: Newton on the
-    extended system from the complex pair nearest to the imaginary axis at p)."""
+    extended system from the pair with frequency nearest ``omega`` [rad/s], default the
+    damped pair nearest to the imaginary axis at p)."""
     from .hopf import HopfError, refine_hopf
 
     try:
-        omega = hopf_eigenpair(model, p)[0]
+        omega = hopf_eigenpair(model, p)[0] if omega is None else omega
         return refine_hopf(model, p, free, eigenvalue=complex(0.0, omega))
     except (HopfError, np.linalg.LinAlgError, RuntimeError) as exc:
         raise CycleError(f"no Hopf point of {free} near {free} = "

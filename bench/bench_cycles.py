@@ -1,0 +1,118 @@
+"""Benchmark: limit-cycle branches and the stability atlas against time integration.
+
+1. A 100-point cycle branch of ``nonlinear5`` (Fz = 100 kN, from the torsional Hopf point
+   near V = 8 m/s, ntst = 40, ncol = 4, h_max = 0.05 so the branch takes exactly 100
+   steps) on one core, against a baseline in the same run: one 30 s time integration at
+   the branch's middle point (the cost of one map point). Deterministic counts: points,
+   corrector iterations, Jacobian evaluations.
+2. ``--atlas``: the atlas of Figs. 12-14's window (V 5..100 m/s, Fz 10..200 kN) on
+   ``--workers`` processes, against the time of a 50 x 50 time-integration map of the same
+   window on as many workers, *measured* on an n x n sub-grid (``--map-n``, default 8) and
+   scaled by 2500 / n^2 (map points cost about the same everywhere; the sub-grid spans the
+   whole window).
+
+Run: ``taskset -c 0 python bench/bench_cycles.py`` (branch, one core) and
+``python bench/bench_cycles.py --atlas --model nonlinear5 --workers 2``.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+import nlgshimmy  # noqa: E402
+from nlgshimmy.analysis.bifurcation.atlas import stability_atlas  # noqa: E402
+from nlgshimmy.analysis.bifurcation.cycles import (  # noqa: E402
+    CycleProblem,
+    CycleSettings,
+    cycle_branch,
+)
+from nlgshimmy.analysis.nonlinear.maps import plan_map, run_map  # noqa: E402
+from nlgshimmy.analysis.nonlinear.simulate import simulate  # noqa: E402
+
+V_RANGE = (5.0, 100.0)
+FZ_RANGE = (1e4, 2e5)
+
+
+def bench_branch(model_name: str) -> None:
+    m = nlgshimmy.load(model_name)
+    p = m.param_vector(Fz=1e5, V=8.0)
+    settings = CycleSettings(max_steps=100, h_max=0.05)
+    cycle_branch(m, p, "V", start="hopf", lower=1.0, upper=100.0,
+                 settings=CycleSettings(max_steps=2))  # warm-up: maps and Hopf code loaded
+    counter = {"jac": 0}
+    original = CycleProblem.jacobian
+
+    def counted(self, u):
+        counter["jac"] += 1
+        return original(self, u)
+
+    CycleProblem.jacobian = counted
+    t0, c0 = time.perf_counter(), time.process_time()
+    br = cycle_branch(m, p, "V", start="hopf", lower=1.0, upper=100.0, settings=settings)
+    t_branch, c_branch = time.perf_counter() - t0, time.process_time() - c0
+    CycleProblem.jacobian = original
+    q = p.copy()
+    q[m.param_names.index("V")] = br.parameter[len(br) // 2]
+    t0, c0 = time.perf_counter(), time.process_time()
+    simulate(m, q)
+    t_sim, c_sim = time.perf_counter() - t0, time.process_time() - c0
+    print(f"{model_name}: {len(br)} cycles (status {br.status}) in {t_branch:.2f} s "
+          f"({t_branch / len(br) * 1e3:.1f} ms/cycle); corrector iterations "
+          f"{int(np.sum(br.iterations))}, Jacobian calls {counter['jac']}; special "
+          f"{[s.kind for s in br.special]}")
+    print(f"  CPU time: branch {c_branch:.2f} s, one 30 s time integration {c_sim:.2f} s "
+          f"(wall {t_sim:.2f} s); branch / run = {c_branch / c_sim:.1f} (CPU)")
+    print(f"HEADLINE {model_name} 100-point cycle branch: {t_branch:.2f} s wall, "
+          f"{c_branch:.2f} s CPU")
+
+
+def bench_atlas(model_name: str, workers: int, map_n: int, slices: int) -> None:
+    m = nlgshimmy.load(model_name)
+    p = m.param_vector()
+    import resource
+
+    def cpu():  # this process and its finished worker processes
+        own = resource.getrusage(resource.RUSAGE_SELF)
+        kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+    t0, c0 = time.perf_counter(), cpu()
+    atlas = stability_atlas(m, p, V_RANGE, FZ_RANGE, n_slices=slices, workers=workers)
+    t_atlas, c_atlas = time.perf_counter() - t0, cpu() - c0
+    print(atlas.summary())
+    plan = plan_map(m, np.linspace(*V_RANGE, map_n), np.linspace(*FZ_RANGE, map_n))
+    t0, c0 = time.perf_counter(), cpu()
+    run_map(plan, None, workers=workers, progress=False)
+    t_sub, c_sub = time.perf_counter() - t0, cpu() - c0
+    t_map, c_map = t_sub * 2500 / map_n**2, c_sub * 2500 / map_n**2
+    print(f"  time-integration map {map_n}x{map_n} on {workers} workers: {t_sub:.1f} s wall, "
+          f"{c_sub:.1f} s CPU -> 50x50 estimate {t_map:.0f} s wall, {c_map:.0f} s CPU")
+    print(f"HEADLINE {model_name} atlas ({slices} slices) on {workers} workers: {t_atlas:.1f} s "
+          f"wall, {c_atlas:.1f} s CPU; 50x50 map estimate {t_map:.0f} s wall, {c_map:.0f} s CPU; "
+          f"ratio map/atlas {t_map / t_atlas:.1f} (wall), {c_map / c_atlas:.1f} (CPU)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", default="nonlinear5")
+    ap.add_argument("--atlas", action="store_true", help="the atlas benchmark instead of the branch")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--map-n", type=int, default=8)
+    ap.add_argument("--slices", type=int, default=12)
+    a = ap.parse_args()
+    if a.atlas:
+        bench_atlas(a.model, a.workers, a.map_n, a.slices)
+    else:
+        bench_branch(a.model)
+
+
+if __name__ == "__main__":
+    main()
