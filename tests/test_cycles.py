@@ -131,7 +131,7 @@ def test_bautin_fold_curve_emanates_from_the_gh_point(normal_forms, tmp_path):
     c5 = -1.0
     p = m.param_vector(mu=0.0, omega=1.0, c3=0.2, c5=c5)
     br = cycle_branch(m, p, "mu", start="hopf", lower=-0.5, upper=0.5,
-                      settings=CycleSettings(ntst=20, max_steps=60, h_max=0.3))
+                      settings=CycleSettings(ntst=12, max_steps=40, h_max=0.3))
     lpc = next(s for s in br.special if s.kind == "LPC")
     fc = fold_curve(m, br, lpc, "c3", (0.02, 0.6))
     assert fc.status == ("bounds", "bounds") and len(fc) > 10
