@@ -76,7 +76,7 @@ def plot_atlas(atlas, path: str | Path | None = None, title: str = ""):
     from ..bifurcation.atlas import REGIONS
 
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(8, 5.6))
+    fig, ax = plt.subplots(figsize=(10.5, 5.6))
     cmap = ListedColormap([_REGION_COLORS[r] for r in REGIONS])
     ax.pcolormesh(atlas.v, atlas.fz, atlas.regions.T, cmap=cmap, vmin=-0.5,
                   vmax=len(REGIONS) - 0.5, shading="nearest", alpha=0.8)
@@ -118,6 +118,6 @@ def plot_atlas(atlas, path: str | Path | None = None, title: str = ""):
     ax.set_ylim(atlas.fz[0], atlas.fz[-1])
     set_param_axis(ax, "x", "V")
     set_param_axis(ax, "y", "Fz")
-    ax.legend(fontsize=6.5, loc="best", framealpha=0.8)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), framealpha=0.9)
     ax.set_title(title or f"{atlas.model}: stability atlas", fontsize=10)
     return _finish(fig, path)
