@@ -143,3 +143,5 @@ def test_bautin_fold_curve_emanates_from_the_gh_point(normal_forms, tmp_path):
     assert abs(coef[2]) < 1e-8 and abs(coef[1]) < 1e-7
     back = FoldCurve.load(fc.save(tmp_path / "fold.csv"))
     assert np.allclose(back.first_values, fc.first_values) and back.status == fc.status
+    back.plot(tmp_path / "fold.png")
+    assert (tmp_path / "fold.png").stat().st_size > 0

@@ -148,6 +148,11 @@ class FoldCurve:
         path.with_suffix(path.suffix + ".json").write_text(json.dumps(meta, indent=1))
         return path
 
+    def plot(self, path: str | Path | None = None):
+        from ..figures.bifurcation_figures import plot_fold_curves
+
+        return plot_fold_curves([self], path)
+
     @classmethod
     def load(cls, path: str | Path) -> FoldCurve:
         path = Path(path)

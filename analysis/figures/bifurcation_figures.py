@@ -62,6 +62,22 @@ def plot_cycle_branches(branches, path: str | Path | None = None, states=("psi",
     return _finish(fig, path)
 
 
+def plot_fold_curves(curves, path: str | Path | None = None, title: str = ""):
+    """Fold-of-cycles curves in their parameter plane (second parameter against the first)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    for fc in curves:
+        ax.plot(fc.first_values, fc.second_values, "-", lw=1.8, color="tab:red")
+        ax.plot(fc.first_values[[0, -1]], fc.second_values[[0, -1]], "o", color="tab:red",
+                mfc="none", ms=5)
+    set_param_axis(ax, "x", curves[0].first)
+    set_param_axis(ax, "y", curves[0].second)
+    ax.grid(alpha=0.3)
+    ax.set_title(title or f"{curves[0].model}: folds of cycles (ends: {curves[0].status})",
+                 fontsize=9)
+    return _finish(fig, path)
+
+
 _REGION_COLORS = {"stable": "#ffffff", "bistable": "#f4a261", "torsional shimmy": "#a8dadc",
                   "lateral shimmy": "#cdb4db", "two stable cycles": "#90be6d",
                   "no stable state found": "#e5e5e5", "not computed": "#ffffff"}
