@@ -97,17 +97,25 @@ def test_nonlinear5_cycle_matches_settled_time_integration(compiled):
 
 
 def test_failed_continuation_reports_last_good_point(normal_forms):
-    """A branch whose corrector cannot go on ends 'step_too_small' at its last good cycle."""
+    """A branch whose corrector stops converging past mu = 0.3 (the residual is made
+    non-finite there) ends 'step_too_small' with its last good cycle just before 0.3."""
+    from nlgshimmy.analysis.bifurcation.cycles import continue_cycles, nearest_hopf, start_at_hopf
+
+    class Broken(CycleProblem):
+        def residual(self, u):
+            return super().residual(u) * (np.nan if u[-1] > 0.3 else 1.0)
+
     m = normal_forms("stuart_landau")
     p = m.param_vector(mu=0.0, omega=1.0, c3=-1.0, b3=0.0)
-    settings = CycleSettings(ntst=8, max_steps=50, h0=0.05, h_max=0.05, h_min=0.02,
-                             tol=1e-30)  # an unreachable corrector tolerance
-    br = cycle_branch(m, p, "mu", start="hopf", lower=-1.0, upper=1.0, settings=settings)
-    assert br.failed and br.status in ("step_too_small", "start_failed")
-    assert br.message
+    pr = Broken(m, p, "mu", CycleSettings(ntst=8, max_steps=60, h_min=1e-3))
+    u0 = start_at_hopf(pr, nearest_hopf(m, p, "mu"))
+    br = continue_cycles(pr, u0, upper=1.0, state_scale=np.array([0.1, 0.1]))
+    assert br.failed and br.status == "step_too_small"
+    assert "not finite" in br.message
     good = br.last_good
-    assert good["mu"] == pytest.approx(br.parameter[-1])
-    assert np.isfinite(good["period"])
+    assert 0.25 < good["mu"] <= 0.3 and len(br) > 5
+    assert good["x"] == pytest.approx(np.sqrt(good["mu"]), rel=1e-4)  # a true cycle
+    assert np.all(np.isfinite(br.amplitudes)) and np.all(np.isfinite(br.period))
 
 
 def test_branch_save_load_round_trip(normal_forms, tmp_path):
