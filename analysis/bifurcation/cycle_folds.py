@@ -181,7 +181,8 @@ def fold_curve(model, branch: CycleBranch, fold: SpecialPoint, second: str,
     fs = FoldSystem(problem, second, fold.u)
     i2 = model.param_names.index(second)
     U0 = np.append(fold.u, p[i2])
-    amp = np.maximum(problem.amplitudes(fold.u), 1e-6 * max(problem.amplitudes(fold.u).max(), 1e-12))
+    amp = problem.amplitudes(fold.u)
+    amp = np.maximum(amp, 1e-2 * max(amp.max(), 1e-12))  # as for cycle branches (cycles.py)
     scale = np.append(problem.scale(fold.u, amp), max(np.ptp(second_range), 1e-12) / 20)
     if first_range is not None:
         scale[-2] = max(np.ptp(first_range), 1e-12) / 20

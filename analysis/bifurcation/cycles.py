@@ -40,6 +40,8 @@ from .collocation import (
 
 HOPF_FLIP = "passed through a Hopf point (the cycle shrank to the equilibrium)"
 HOPF_SMALL = "reached a Hopf point (cycle amplitude below hopf_amplitude / 2)"
+HOPF_BOUNCE = "touched a Hopf point (the cycle shrank to < 5 % of its largest size and grew again)"
+HOPF_ENDS = (HOPF_FLIP, HOPF_SMALL, HOPF_BOUNCE)
 #: kinds of special points on a cycle branch
 SPECIAL_KINDS = ("hopf", "LPC", "PD", "NS")
 
@@ -482,24 +484,35 @@ def continue_cycles(problem: CycleProblem, u0: np.ndarray, direction: float | np
     end_amp = 0.5 * problem.settings.hopf_amplitude
 
     last = {"u": u0}
+    sizes = [problem.size(u0)]
 
     def at_hopf(u):
         """The branch shrank onto an equilibrium: it ends at a Hopf point. Passing through
         one flips the cycle's deviation from its mean (eps -> -eps of the Hopf eigenvector
-        orbit), which the phase condition keeps aligned otherwise."""
+        orbit), which the phase condition keeps aligned otherwise; a step can also touch it
+        and come back on the same cycles (a sharp minimum of the size)."""
         flipped = problem.correlation(u, last["u"]) < 0
         last["u"] = u
+        sizes.append(problem.size(u))
         if flipped:
             return HOPF_FLIP
-        return HOPF_SMALL if problem.size(u) < end_amp else None
+        if sizes[-1] < end_amp:
+            return HOPF_SMALL
+        if len(sizes) >= 3 and sizes[-3] > sizes[-2] < sizes[-1] and sizes[-2] < 0.05 * max(sizes):
+            return HOPF_BOUNCE
+        return None
 
     br = cont.continue_branch(problem.residual, problem.jacobian, u0, direction=dvec,
                               settings=problem.settings.continuation(), scale=scale, lower=lo,
                               upper=hi, monitors=monitors, progress=progress,
                               on_point=problem.set_reference, stop=at_hopf)
-    if br.status == "stopped" and (br.message == HOPF_FLIP or (
-            br.message == HOPF_SMALL and problem.size(br.points[-1]) < 0.1 * end_amp)):
-        br = _drop_last(br)  # past the Hopf point, or onto the equilibrium (no cycle)
+    if br.status == "stopped" and br.message in (HOPF_FLIP, HOPF_BOUNCE):
+        br = _drop_last(br)  # the point past (or back from) the Hopf point
+    while len(br.points) > 1 and problem.size(br.points[-1]) < 0.1 * end_amp:
+        # a corrector (or the landing on a bound) converged onto the equilibrium: no cycle
+        br = _drop_last(br)
+        if br.status != "stopped" or br.message not in HOPF_ENDS:
+            br.status, br.message = "stopped", HOPF_SMALL
     pts = br.points
     mus = []
     for u in pts:
@@ -512,7 +525,7 @@ def continue_cycles(problem: CycleProblem, u0: np.ndarray, direction: float | np
                                     [0.0] * problem.n, [], True))
     special += _locate_special(problem, br, mus)
     status = br.status
-    if status == "stopped" and br.message in (HOPF_FLIP, HOPF_SMALL):
+    if status == "stopped" and br.message in HOPF_ENDS:
         status = "hopf"
         special.append(_end_hopf(problem, pts[-1], len(pts) - 1))
     special.sort(key=lambda s: (s.index, s.kind))
@@ -534,7 +547,11 @@ def _locate_special(problem: CycleProblem, br: cont.Branch, mus: np.ndarray) -> 
     """LPC (parameter component of the tangent changes sign), PD and NS (monitors)."""
     out = []
     tq = br.tangents[:, -1]
-    events = [cont.Event("LPC", int(i)) for i in np.flatnonzero(np.sign(tq[:-1]) * np.sign(tq[1:]) < 0)]
+    sizes = np.array([problem.size(u) for u in br.points])
+    # a turn of the parameter at a branch end where the cycle has shrunk to < 5 % of its
+    # largest size is the Hopf point the branch ends at, not a fold of cycles
+    events = [cont.Event("LPC", int(i)) for i in np.flatnonzero(np.sign(tq[:-1]) * np.sign(tq[1:]) < 0)
+              if not (i >= len(sizes) - 3 and min(sizes[i], sizes[i + 1]) < 0.05 * sizes.max())]
     for e in br.events:
         if e.name == "NS" and not _complex_pair_near_circle(mus[e.index], mus[e.index + 1]):
             continue  # a neutral saddle (real mu_i mu_j = 1), not a torus bifurcation
