@@ -523,7 +523,16 @@ def continue_cycles(problem: CycleProblem, u0: np.ndarray, direction: float | np
     if hopf_value is not None:
         special.append(SpecialPoint("hopf", 0, float(hopf_value), problem.period(pts[0]),
                                     [0.0] * problem.n, [], True))
-    special += _locate_special(problem, br, mus)
+    located = _locate_special(problem, br, mus)
+    peak = max(problem.size(u) for u in pts)
+    touch = [sp for sp in located if sp.kind == "LPC" and sp.u is not None
+             and problem.size(sp.u) < 0.05 * peak]
+    if touch:  # the branch touched a Hopf point within one step and came back: end there
+        br = _truncate(br, touch[0].index + 1)
+        br.status, br.message = "stopped", HOPF_BOUNCE
+        pts, mus = br.points, mus[: touch[0].index + 1]
+        located = [sp for sp in _locate_special(problem, br, mus) if sp.index < len(pts) - 1]
+    special += located
     status = br.status
     if status == "stopped" and br.message in HOPF_ENDS:
         status = "hopf"
@@ -578,11 +587,16 @@ def _locate_special(problem: CycleProblem, br: cont.Branch, mus: np.ndarray) -> 
     return out
 
 
+def _truncate(br: cont.Branch, m: int) -> cont.Branch:
+    """The first m points of a branch (events inside them kept)."""
+    return cont.Branch(br.points[:m], br.tangents[:m], br.arclength[:m], br.status,
+                       br.message, br.newton_iterations[:m],
+                       {k: v[:m] for k, v in br.monitors.items()},
+                       [e for e in br.events if e.index + 1 < m], br.scale)
+
+
 def _drop_last(br: cont.Branch) -> cont.Branch:
-    return cont.Branch(br.points[:-1], br.tangents[:-1], br.arclength[:-1], br.status,
-                       br.message, br.newton_iterations[:-1],
-                       {k: v[:-1] for k, v in br.monitors.items()},
-                       [e for e in br.events if e.index + 1 < len(br.points) - 1], br.scale)
+    return _truncate(br, len(br.points) - 1)
 
 
 def _end_hopf(problem: CycleProblem, u: np.ndarray, index: int) -> SpecialPoint:
