@@ -225,8 +225,13 @@ def null_tangent(J, t_ref: np.ndarray | None = None) -> np.ndarray:
     """Unit null vector of J [N-1, N] (dense or scipy.sparse), oriented along ``t_ref``.
 
     From the bordered system [J; t_ref^T] t = [0; 1]; without a usable ``t_ref`` (none, or
-    the bordered matrix is singular) from the SVD of the dense J.
+    the bordered matrix is singular) from the SVD of the dense J. A sparse J without
+    ``t_ref`` is first bordered with a fixed pseudo-random vector (a dense SVD of a
+    collocation Jacobian, 1000-2000 columns, costs seconds).
     """
+    if t_ref is None and _issparse(J):
+        t = null_tangent(J, np.random.default_rng(0).standard_normal(J.shape[1]))
+        return t if t[np.argmax(np.abs(t))] > 0 else -t  # a fixed sign, like the SVD's
     if t_ref is not None:
         try:
             t = _bordered_solve(J, t_ref, np.r_[np.zeros(J.shape[0]), 1.0])
