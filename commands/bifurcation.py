@@ -225,8 +225,17 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
     return 0
 
 
+CYCLES_EXIT = """exit status:
+  0    success (the branch ended at a Hopf point, the range or --max-steps)
+  1    no cycle could be started (no Hopf point next to --at, a run that does not
+       oscillate), or a continuation step failed: the branch is kept to its last good point
+  2    usage or input error (bad option, parameter out of range, unreadable file)
+  130  interrupted by Ctrl-C (SIGINT), 143 by SIGTERM"""
+
+
 def register_cycles(sub) -> None:
-    p = add_parser(sub, "cycles", help="a branch of limit cycles with Floquet stability (collocation)")
+    p = add_parser(sub, "cycles", epilog=CYCLES_EXIT,
+                   help="a branch of limit cycles with Floquet stability (collocation)")
     p.add_argument("--model", required=True, help="model name (see `nlgshimmy models`)")
     p.add_argument("--free", default="V", help="the continued parameter (default V)")
     p.add_argument("--start", choices=("hopf", "simulation"), default="hopf",
