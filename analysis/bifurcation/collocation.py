@@ -288,28 +288,6 @@ def uniform_mesh(ntst: int) -> np.ndarray:
     return np.linspace(0.0, 1.0, ntst + 1)
 
 
-def adapted_mesh(system: CollocationSystem, u: np.ndarray, ntst: int | None = None) -> np.ndarray:
-    """A mesh that equidistributes the (ncol)-th derivative of x (de Boor's criterion, as AUTO).
-
-    The derivative is estimated per interval from the collocation polynomial's leading
-    coefficient (its ncol-th derivative is constant on an interval).
-    """
-    ntst = ntst or system.ntst
-    X = system.states(u)
-    # ncol-th derivative of the interpolant in s: leading coefficient x ncol! / h^ncol
-    V = np.vander(system.tau, system.ncol + 1)  # rows: tau^ncol ... 1
-    lead = np.linalg.solve(V, X.reshape(system.ntst, system.ncol + 1, -1))[:, 0, :]
-    size = np.linalg.norm(lead, axis=1) / system.h ** system.ncol
-    density = np.maximum(size, 1e-12 * max(size.max(), 1e-300)) ** (1.0 / (system.ncol + 1))
-    cum = np.concatenate([[0.0], np.cumsum(density * system.h)])
-    cum /= cum[-1]
-    mesh = np.interp(np.linspace(0, 1, ntst + 1), cum, system.mesh)
-    mesh[0], mesh[-1] = 0.0, 1.0
-    # keep intervals from collapsing (at most 20:1 against the uniform width)
-    h = np.maximum(np.diff(mesh), 0.05 / ntst)
-    return np.concatenate([[0.0], np.cumsum(h / h.sum())])
-
-
 def newton(system: CollocationSystem, u0: np.ndarray, p: np.ndarray, ref: np.ndarray,
            extra=None, tol: float = 1e-10, max_iter: int = 12, fix_q: bool = True):
     """Newton on the collocation system from u0 -> (u, iterations, J).
