@@ -198,3 +198,20 @@ def test_fixed_airframe_mass_equals_the_ratio_rule_and_is_fixed_under_an_Fz_sche
     assert fixed_airframe_mass(m, p2, sched)[k] == p2[k]  # the user's mass is kept
     run = simulate(m, p0, SimulationOptions(t_end=0.2, window=0.1), inputs=sched)
     assert run.p[k] == pytest.approx(6e4 / STANDARD_GRAVITY)
+
+
+def test_unloaded_gear_has_no_isolated_equilibrium_and_says_so(base, compiled):
+    """At Fz = 0 the heave is not determined (the unloaded tyre carries nothing), so Newton can
+    stall; that is an EquilibriumError (a NaN row in a boundary's bracket grid), never a numpy
+    LinAlgError from a non-finite Jacobian."""
+    from nlgshimmy.analysis.linear.equilibrium import EquilibriumError, equilibrium_stack
+
+    m = compiled("nonlinear9")
+    P = np.array([m.param_vector(base, V=V, Fz=0.0) for V in (1.0, 10.0, 40.0)]
+                 + [m.param_vector(base, V=40.0, Fz=1e5)])
+    X = equilibrium_stack(m, P, failed="nan")
+    assert np.all(np.isfinite(X[-1]))
+    for i in range(3):
+        if not np.all(np.isfinite(X[i])):
+            with pytest.raises(EquilibriumError):
+                solve_equilibrium(m, P[i])

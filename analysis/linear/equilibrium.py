@@ -57,6 +57,8 @@ def solve_equilibrium(model, p: Sequence[float], x0: Sequence[float] | None = No
             check_domain(model, x, p)
             return x
         J = model.jac_x(x, p)
+        if not np.all(np.isfinite(J)):
+            break  # outside the model's domain (e.g. past the gas spring's full stroke)
         try:
             step = np.linalg.solve(J, -r)
         except np.linalg.LinAlgError:
@@ -65,19 +67,24 @@ def solve_equilibrium(model, p: Sequence[float], x0: Sequence[float] | None = No
             check_domain(model, x + step, p)
             return x + step
         t = 1.0
-        while t > 1e-6:  # backtracking: accept the first step that lowers max|f|
+        accepted = False
+        while t > 1e-6 and np.all(np.isfinite(step)):  # backtracking: first step lowering max|f|
             trial = x + t * step
             r_trial = model.rhs(0.0, trial, p)
             if np.all(np.isfinite(r_trial)) and np.max(np.abs(r_trial)) < norm:
+                accepted = True
                 break
             t /= 2
+        if not accepted:
+            break  # stalled: no step along the Newton direction lowers max|f|
         x, r = trial, r_trial
     if float(np.max(np.abs(r))) <= tol * scale:
         check_domain(model, x, p)
         return x
     raise EquilibriumError(
-        f"{model.name}: Newton did not reach max|f| <= {tol * scale:g} in {max_iter} "
-        f"iterations (max|f| = {np.max(np.abs(r)):.3g}) at "
+        f"{model.name}: Newton did not reach max|f| <= {tol * scale:g} (at most {max_iter} "
+        f"iterations; it stops early where no step lowers max|f| or the Jacobian is not finite; "
+        f"max|f| = {np.max(np.abs(r)):.3g}) at "
         + ", ".join(f"{n}={v:g}" for n, v in zip(model.param_names, p, strict=True)))
 
 
