@@ -190,12 +190,11 @@ def _derive(friction: bool, airframe: bool = True) -> dict:
 
 
 def airframe_mass(p: Mapping[str, sp.Expr]) -> sp.Expr:
-    """Airframe mass heaving with P_T [kg]: ``airframe_mass`` if > 0, else
-    ``airframe_mass_ratio * Fz / g`` (the mass whose weight is the nose load of a step run). A
-    mass that followed a time-varying Fz would break the momentum balance, so runs with an
-    Fz(t) schedule set ``airframe_mass`` (``analysis.nonlinear.inputs.fixed_airframe_mass``)."""
-    return sp.Piecewise((p["airframe_mass"], p["airframe_mass"] > 0),
-                        (p["airframe_mass_ratio"] * p["Fz"] / G_N, True))
+    """Airframe mass heaving with P_T [kg]: ``airframe_mass + airframe_mass_ratio * Fz / g``
+    (defaults 0 and 1: the mass whose weight is the nose load of a step run). A mass that
+    followed a time-varying Fz would break the momentum balance, so runs with an Fz(t)
+    schedule freeze the Fz part (``analysis.nonlinear.inputs.fixed_airframe_mass``)."""
+    return p["airframe_mass"] + p["airframe_mass_ratio"] * p["Fz"] / G_N
 
 
 def _tyre_deflection(kin, r_C, d_frozen, zeta, p):

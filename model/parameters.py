@@ -130,10 +130,11 @@ NLG_SPECS: tuple[ParameterSpec, ...] = (
        **_POS),
     # airframe-loaded 9th-order models (nonlinear9 / coulomb9): not in the seed either
     _p("airframe_mass_ratio", "airframe mass heaving with P_T, in units of Fz / g "
-       "(1: the mass whose weight is the nose-gear load Fz); used while airframe_mass = 0", "-",
-       lo=0.0, hi=100.0, lo_open=True),
-    _p("airframe_mass", "airframe mass heaving with P_T as a fixed value (0: airframe_mass_ratio "
-       "* Fz / g; runs with a time-varying Fz fix it, see docs/ninth_order.md)", "kg", lo=0.0, hi=1e6),
+       "(1: the mass whose weight is the nose-gear load Fz), added to airframe_mass", "-",
+       lo=0.0, hi=100.0),
+    _p("airframe_mass", "fixed part of the airframe mass heaving with P_T (m_a = airframe_mass + "
+       "airframe_mass_ratio * Fz / g; a run with a time-varying Fz freezes the Fz part, see "
+       "docs/ninth_order.md)", "kg", lo=0.0, hi=1e6),
     _p("axial_friction", "share of the axial bearing friction F_a of eq. (15) applied to the "
        "stroke (0: the paper's Case 4, torque only; 1: full eq. 15)", "-", lo=0.0, hi=1.0),
 )

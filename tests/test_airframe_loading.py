@@ -176,28 +176,28 @@ def test_start_option_is_validated_and_5th_order_unchanged(base, compiled):
 
 
 def test_fixed_airframe_mass_equals_the_ratio_rule_and_is_fixed_under_an_Fz_schedule(base, compiled, rng):
-    """airframe_mass = ratio Fz / g gives the same equations as the default (0: the ratio rule);
-    an Fz(t) schedule fixes the mass at the last knot's load, and a user's value is kept."""
+    """A fixed airframe_mass = Fz / g with ratio 0 gives the same equations as the default
+    (0 + 1 * Fz / g); an Fz(t) schedule freezes the Fz part at the last knot's load."""
     from nlgshimmy.analysis.nonlinear.inputs import InputSchedule, fixed_airframe_mass
     from nlgshimmy.model.parameters import STANDARD_GRAVITY
 
     m = compiled("nonlinear9")
     Fz = 1.2e5
     p0 = m.param_vector(base, V=40.0, Fz=Fz)
-    p1 = m.param_vector(base, V=40.0, Fz=Fz, airframe_mass=Fz / STANDARD_GRAVITY)
-    p2 = m.param_vector(base, V=40.0, Fz=Fz, airframe_mass=2 * Fz / STANDARD_GRAVITY)
+    p1 = m.param_vector(base, V=40.0, Fz=Fz, airframe_mass=Fz / STANDARD_GRAVITY, airframe_mass_ratio=0.0)
+    p2 = m.param_vector(base, V=40.0, Fz=Fz, airframe_mass=Fz / STANDARD_GRAVITY)  # twice the mass
     x = solve_equilibrium(m, p0) + 1e-3 * rng.standard_normal(m.n_states)
     x[m.state_index("zeta_dot")] = 0.3  # the heave row carries the mass
     np.testing.assert_allclose(m.rhs(0, x, p1), m.rhs(0, x, p0), rtol=1e-12, atol=1e-12)
     assert not np.allclose(m.rhs(0, x, p2), m.rhs(0, x, p0), rtol=1e-6)
     sched = InputSchedule(np.array([0.0, 1.0, 2.0]), ("V", "Fz"),
                           np.array([[60.0, 2e4], [50.0, 9e4], [40.0, 6e4]]))
-    k = m.param_names.index("airframe_mass")
+    k, r = m.param_names.index("airframe_mass"), m.param_names.index("airframe_mass_ratio")
     fixed = fixed_airframe_mass(m, p0, sched)
-    assert fixed[k] == pytest.approx(6e4 / STANDARD_GRAVITY)
-    assert fixed_airframe_mass(m, p2, sched)[k] == p2[k]  # the user's mass is kept
+    assert fixed[k] == pytest.approx(6e4 / STANDARD_GRAVITY) and fixed[r] == 0.0
+    assert fixed_airframe_mass(m, p2, sched)[k] == pytest.approx(p2[k] + 6e4 / STANDARD_GRAVITY)
     run = simulate(m, p0, SimulationOptions(t_end=0.2, window=0.1), inputs=sched)
-    assert run.p[k] == pytest.approx(6e4 / STANDARD_GRAVITY)
+    assert run.p[k] == pytest.approx(6e4 / STANDARD_GRAVITY) and run.p[r] == 0.0
 
 
 def test_unloaded_gear_has_no_isolated_equilibrium_and_says_so(base, compiled):

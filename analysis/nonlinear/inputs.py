@@ -304,23 +304,21 @@ def _piece_integrator(model, rel_grid: np.ndarray, opts):
 
 
 def fixed_airframe_mass(model, p: np.ndarray, inputs: InputSchedule) -> np.ndarray:
-    """``p`` with the airframe mass of an airframe-loaded model fixed for a run whose Fz varies.
+    """``p`` with the airframe mass of an airframe-loaded model frozen for a run whose Fz varies.
 
-    Those models carry m_a = airframe_mass_ratio * Fz / g while ``airframe_mass`` = 0 (the mass
-    whose weight is a step run's nose load). Under an Fz(t) schedule that mass would change in
-    time and break the momentum balance, so ``airframe_mass`` is set to ratio * Fz / g at the
-    schedule's LAST knot, taken as the static nose load once lift and braking are gone (the
-    shipped roll-out ends taxiing). A user's ``airframe_mass`` > 0 is kept.
+    Those models carry m_a = airframe_mass + airframe_mass_ratio * Fz / g (defaults 0 and 1:
+    the mass whose weight is a step run's nose load). Under an Fz(t) schedule the Fz part would
+    change in time and break the momentum balance, so it is frozen at the schedule's LAST knot,
+    taken as the static nose load once lift and braking are gone (the shipped roll-out ends
+    taxiing): airframe_mass += ratio * Fz(last) / g, airframe_mass_ratio = 0.
     """
     names = list(model.param_names)
     if "airframe_mass" not in names or "Fz" not in inputs.names:
         return p
-    k = names.index("airframe_mass")
-    if p[k] > 0:
-        return p
+    k, r = names.index("airframe_mass"), names.index("airframe_mass_ratio")
     out = p.copy()
-    fz_last = float(inputs.column("Fz")[-1])
-    out[k] = p[names.index("airframe_mass_ratio")] * fz_last / STANDARD_GRAVITY
+    out[k] = p[k] + p[r] * float(inputs.column("Fz")[-1]) / STANDARD_GRAVITY
+    out[r] = 0.0
     return out
 
 
