@@ -351,8 +351,14 @@ def _fig15(r: Reproducer) -> None:
 def _sim_text(s: ReproduceSettings) -> str:
     o = s.sim
     return (f"V {_range(s.v_grid)} m/s x Fz {_range(s.fz_grid)} N; t_end {o.t_end:g} s, psi0 {o.psi0:g} "
-            f"rad, 9th-order start {o.start!r}, window {o.window:g} s, CVODES {o.method} rtol {o.reltol:g} "
-            f"atol {o.abstol:g}")
+            f"rad, 9th-order start {o.start!r}, window {o.window:g} s, {_integrator_text(o)}")
+
+
+def _integrator_text(o: SimulationOptions) -> str:
+    if o.integrator == "cvodes":
+        return f"CVODES {o.method} rtol {o.reltol:g} atol {o.abstol:g}"
+    stroke = f", stroke atol {o.stroke_abstol:g}" if o.stroke_abstol is not None else ""
+    return f"generated Dormand-Prince 5(4) rtol {o.reltol:g} atol {o.abstol:g}{stroke}"
 
 
 def write_index(r: Reproducer, elapsed: float) -> Path:

@@ -1,8 +1,12 @@
-"""Shimmy map throughput: a 50 x 50 map on 2 workers and the 1 -> 2 worker speedup.
+"""Shimmy map throughput: per-run times over a 10 x 10 grid, the 1 -> 2 worker speedup, and a
+50 x 50 map on 2 workers.
 
-The speedup is measured on a sub-grid (default 10 x 10) with 1 and 2 local worker processes in
-the same run; the headline map uses 2 workers (process pool, worker start-up included). Usage:
-``python bench/bench_map.py [--model coulomb9] [--n 50] [--n-speedup 10] [--dask]``.
+Per run (serial, in process): every point of the sub-grid (default 10 x 10) with the
+generated run routine and with the CVODES baseline (Adams rtol 1e-6) in the same run: median
+and worst time per run, their ratio, and the median / worst steps and f evaluations per run
+(deterministic). Speedup: the sub-grid map with 1 and 2 local worker processes. Headline: the
+n x n map on 2 workers (process pool, worker start-up included). Usage: ``python
+bench/bench_map.py [--model coulomb9] [--n 50] [--n-speedup 10] [--dask] [--skip-baseline]``.
 """
 
 from __future__ import annotations
@@ -14,35 +18,68 @@ import numpy as np
 
 import nlgshimmy
 from nlgshimmy.analysis.nonlinear.maps import plan_map, run_map
+from nlgshimmy.analysis.nonlinear.simulate import SimulationOptions, simulate
 
 V_RANGE = (5.0, 100.0)
 FZ_RANGE = (1e4, 2e5)
 
 
-def timed_map(model, n: int, workers: int, dask: bool = False) -> tuple[float, dict]:
-    plan = plan_map(model, np.linspace(*V_RANGE, n), np.linspace(*FZ_RANGE, n))
+def timed_map(model, n: int, workers: int, dask: bool = False, sim: SimulationOptions | None = None):
+    plan = plan_map(model, np.linspace(*V_RANGE, n), np.linspace(*FZ_RANGE, n), sim=sim)
     t0 = time.perf_counter()
     result = run_map(plan, None, workers=workers, dask_local=dask, progress=False)
-    return time.perf_counter() - t0, result.counts()
+    return time.perf_counter() - t0, result
+
+
+def per_run(model, n: int, sim: SimulationOptions) -> dict:
+    """Serial per-point times [s] and counters over the n x n sub-grid."""
+    times, steps, fevals, classes = [], [], [], []
+    for v in np.linspace(*V_RANGE, n):
+        for f in np.linspace(*FZ_RANGE, n):
+            p = model.param_vector(V=v, Fz=f)
+            t0 = time.perf_counter()
+            r = simulate(model, p, sim)
+            times.append(time.perf_counter() - t0)
+            steps.append(r.counters.get("steps", 0))
+            fevals.append(r.counters.get("f_evals", 0))
+            classes.append(r.metrics().classification)
+    return {"t": np.array(times), "steps": np.array(steps), "f": np.array(fevals), "classes": classes}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default="coulomb9")
     ap.add_argument("--n", type=int, default=50, help="headline grid n x n")
-    ap.add_argument("--n-speedup", type=int, default=10, help="sub-grid for the 1 vs 2 worker ratio")
+    ap.add_argument("--n-speedup", type=int, default=10, help="sub-grid for per-run times and the speedup")
     ap.add_argument("--dask", action="store_true", help="use a local dask cluster instead of processes")
+    ap.add_argument("--skip-baseline", action="store_true", help="no CVODES per-run baseline")
     a = ap.parse_args()
     m = nlgshimmy.load(a.model)
-    t1, _ = timed_map(m, a.n_speedup, 1)
-    t2, _ = timed_map(m, a.n_speedup, 2, a.dask)
-    k = a.n_speedup**2
-    print(f"{a.model} {a.n_speedup}x{a.n_speedup}: 1 worker {t1:.1f} s ({t1 / k * 1e3:.0f} ms/pt), "
+    k = a.n_speedup
+    gen = per_run(m, k, SimulationOptions())
+    print(f"{a.model} {k}x{k} per run, generated: median {np.median(gen['t']) * 1e3:.1f} ms, worst "
+          f"{gen['t'].max() * 1e3:.1f} ms; steps median {np.median(gen['steps']):.0f} / worst "
+          f"{gen['steps'].max()}, f evals median {np.median(gen['f']):.0f} / worst {gen['f'].max()}")
+    if not a.skip_baseline:
+        base = per_run(m, k, SimulationOptions(integrator="cvodes"))
+        same = sum(x == y for x, y in zip(gen["classes"], base["classes"], strict=True))
+        bt = base["t"]
+        print(f"{a.model} {k}x{k} per run, CVODES baseline: median {np.median(bt) * 1e3:.1f} ms, worst "
+              f"{bt.max() * 1e3:.1f} ms; steps median {np.median(base['steps']):.0f}, f evals median "
+              f"{np.median(base['f']):.0f}; generated / baseline: median {np.median(gen['t'] / bt):.3f}, "
+              f"total {gen['t'].sum() / bt.sum():.3f}; same class at {same} of {k * k} points")
+    t1, _ = timed_map(m, k, 1)
+    t2, _ = timed_map(m, k, 2, a.dask)
+    print(f"{a.model} {k}x{k} map: 1 worker {t1:.1f} s ({t1 / k**2 * 1e3:.0f} ms/pt), "
           f"2 workers {t2:.1f} s; speedup {t1 / t2:.2f}x")
-    tn, counts = timed_map(m, a.n, 2, a.dask)
-    print(f"{a.model} {a.n}x{a.n} on 2 workers: {tn:.1f} s ({a.n**2 / tn:.1f} pt/s); regions {counts}")
+    tn, res = timed_map(m, a.n, 2, a.dask)
+    ds = res.dataset
+    print(f"{a.model} {a.n}x{a.n} on 2 workers: {tn:.1f} s ({a.n**2 / tn:.1f} pt/s); regions {res.counts()}; "
+          f"steps per run median {float(ds['n_steps'].median()):.0f} / worst {int(ds['n_steps'].max())}, "
+          f"f evals median {float(ds['n_f_evals'].median()):.0f}")
     print(f"HEADLINE {a.model} {a.n}x{a.n} map on 2 workers: {tn:.1f} s; speedup 1->2 workers "
-          f"{t1 / t2:.2f}x ({'dask' if a.dask else 'processes'})")
+          f"{t1 / t2:.2f}x ({'dask' if a.dask else 'processes'}); {k}x{k} per run median "
+          f"{np.median(gen['t']) * 1e3:.1f} ms, worst {gen['t'].max() * 1e3:.1f} ms")
 
 
 if __name__ == "__main__":

@@ -16,6 +16,11 @@ f_b        (x, p, u[n], v[n]) -> [n]   B(u, v) = sum_jk d2f/dx_j dx_k u_j v_k, t
 f_c        (x, p, u, v, w[n]) -> [n]   C(u, v, w), the third multilinear derivative
 out        (x, p) -> [ny]              named algebraic outputs
 xeq        (p) -> [n]                  start point of the equilibrium solve
+sw         (x, p, v[n]) -> [3 nsw]     switching outputs s, their layer widths w and
+                                       ds/dx . v (their rate along v = f); nsw may be 0
+q          (p) -> [nq]                 the parameter-only subexpressions of M and F
+f_q        (x, q[nq]) -> [n]           f with those precomputed (the run driver calls
+                                       q once per run and f_q at every stage)
 dae        (t, x, z, p, u) -> (ode,    the CasADi integrator signature (CVODES);
             alg, quad, zero)           z, u, alg, quad, zero are empty
 =========  ==========================  ======================================
@@ -31,7 +36,8 @@ import sympy as sp
 from ..model.symbolic import SymbolicModel
 from .translate import Translator
 
-FUNCTION_NAMES = ("f", "f_x", "f_p", "f_xp", "f_xx_dir", "f_b", "f_c", "out", "xeq", "dae")
+FUNCTION_NAMES = ("f", "f_x", "f_p", "f_xp", "f_xx_dir", "f_b", "f_c", "out", "xeq", "sw", "q", "f_q",
+                  "dae")
 
 #: Functions whose CasADi Jacobian is also generated (needed when CasADi itself
 #: differentiates them, e.g. CVODES' Newton iteration). Kept minimal: a generated
@@ -47,6 +53,55 @@ def _translate_with_cse(tr: Translator, exprs: list[sp.Expr]) -> list[ca.SX]:
     return [tr(e) for e in reduced]
 
 
+def hoist_parameter_terms(exprs: list[sp.Expr], params) -> tuple[list[sp.Expr], list[sp.Expr]]:
+    """(exprs with every maximal parameter-only subexpression replaced by a symbol q_k, [the
+    subexpressions q_k in order]; a bare parameter is one too). E.g. sin(phi) or the tyre deflection under Fz:
+    computed once per run instead of at every right-hand-side call."""
+    pset = set(params)
+    table: dict[sp.Basic, sp.Symbol] = {}
+    done: dict[sp.Basic, sp.Basic] = {}
+    out = []
+    for expr in exprs:
+        stack = [(sp.sympify(expr), False)]
+        while stack:  # iterative post-order: deep expressions must not hit the recursion limit
+            node, ready = stack.pop()
+            if node in done:
+                continue
+            free = node.free_symbols
+            if not free or (node.is_Atom and node not in pset):
+                done[node] = node
+            elif free <= pset and isinstance(node, sp.Expr):  # also a bare parameter
+                if node not in table:
+                    table[node] = sp.Symbol(f"_q{len(table)}", real=True)
+                done[node] = table[node]
+            elif ready:
+                args = [done[a] for a in node.args]
+                changed = any(a is not b for a, b in zip(args, node.args, strict=True))
+                done[node] = node.func(*args) if changed else node
+            else:
+                stack.append((node, True))
+                stack.extend((a, False) for a in node.args if a not in done)
+        out.append(done[sp.sympify(expr)])
+    return out, list(table)
+
+
+def _hoisted_rhs(model: SymbolicModel, x: ca.SX, p: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """(q(p) [nq], q symbols [nq], rhs(x, q)): f with its parameter-only terms precomputed."""
+    n = len(model.states)
+    hoisted, terms = hoist_parameter_terms(list(model.mass) + list(model.forcing), model.params)
+    q_syms = [sp.Symbol(f"_q{k}", real=True) for k in range(len(terms))]
+    q = ca.SX.sym("q", len(terms))
+    tr = Translator({**{s: x[i] for i, s in enumerate(model.states)},
+                     **{s: q[k] for k, s in enumerate(q_syms)}})
+    translated = _translate_with_cse(tr, hoisted)
+    M = ca.reshape(ca.vertcat(*translated[: n * n]), n, n).T
+    F = ca.vertcat(*translated[n * n:])
+    rhs = F / ca.diag(M) if model.mass.is_diagonal() else ca.solve(M, F)
+    p_only = Translator({s: p[i] for i, s in enumerate(model.params)})
+    q_of_p = ca.vertcat(*_translate_with_cse(p_only, terms)) if terms else ca.SX(0, 1)
+    return q_of_p, q, rhs
+
+
 def casadi_functions(model: SymbolicModel) -> dict[str, ca.Function]:
     """Build all named functions of ``model`` (see module docstring)."""
     n, npar = len(model.states), len(model.params)
@@ -56,8 +111,12 @@ def casadi_functions(model: SymbolicModel) -> dict[str, ca.Function]:
                      **{s: p[i] for i, s in enumerate(model.params)}})
     mass_list = list(model.mass)
     out_exprs = list(model.outputs.values())
-    exprs = mass_list + list(model.forcing) + out_exprs
+    sw_exprs = [e for pair in model.switching.values() for e in pair]  # s0, w0, s1, w1, ...
+    exprs = mass_list + list(model.forcing) + out_exprs + [sp.sympify(e) for e in sw_exprs]
     translated = _translate_with_cse(tr, exprs)
+    n_sw = len(model.switching)
+    sw_sx = translated[len(translated) - 2 * n_sw:] if n_sw else []
+    translated = translated[: len(translated) - 2 * n_sw]
     M = ca.reshape(ca.vertcat(*translated[: n * n]), n, n).T  # sympy is row-major
     F = ca.vertcat(*translated[n * n: n * n + n])
     y = ca.vertcat(*translated[n * n + n:]) if out_exprs else ca.SX(0, 1)
@@ -75,6 +134,14 @@ def casadi_functions(model: SymbolicModel) -> dict[str, ca.Function]:
     c_uvw = ca.jtimes(b_uv, x, w)
     p_only = Translator({s: p[i] for i, s in enumerate(model.params)})
     xeq = p_only.matrix(sp.Matrix(model.equilibrium_guess))
+    q_of_p, q, rhs_q = _hoisted_rhs(model, x, p)
+    v = ca.SX.sym("v", n)
+    if n_sw:
+        s_vec = ca.vertcat(*sw_sx[0::2])
+        w_vec = ca.vertcat(*sw_sx[1::2])
+        sw_out = ca.vertcat(s_vec, w_vec, ca.jtimes(s_vec, x, v))
+    else:
+        sw_out = ca.SX(0, 1)
     opts = {"cse": True}
     dense = ca.densify
     t = ca.SX.sym("t")
@@ -91,6 +158,9 @@ def casadi_functions(model: SymbolicModel) -> dict[str, ca.Function]:
                            ["C"], opts),
         "out": ca.Function("out", [x, p], [dense(y)], ["x", "p"], ["y"], opts),
         "xeq": ca.Function("xeq", [p], [dense(xeq)], ["p"], ["x"], opts),
+        "sw": ca.Function("sw", [x, p, v], [dense(sw_out)], ["x", "p", "v"], ["sw"], opts),
+        "q": ca.Function("q", [p], [dense(q_of_p)], ["p"], ["q"], opts),
+        "f_q": ca.Function("f_q", [x, q], [dense(rhs_q)], ["x", "q"], ["xdot"], opts),
         "dae": ca.Function(
             "dae", [t, x, empty, p, empty], [rhs, empty, empty, empty],
             ["t", "x", "z", "p", "u"], ["ode", "alg", "quad", "zero"], opts,

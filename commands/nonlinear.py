@@ -30,7 +30,7 @@ MAP_POINTS_FAILED = 1
 
 MAP_EPILOG = """exit status:
   0    every point has a result (ok, diverged or state-limit points are results)
-  1    some points failed (no static equilibrium, CVODES stopped inside the limits, or a
+  1    some points failed (no static equilibrium, the integrator stopped inside the limits, or a
        worker raised or died): map.nc is written with status 'failed' there, a summary goes
        to stderr, and running the same command again retries only those points
   2    bad input, or --out holds another map or is in use by another run (lock)
@@ -50,9 +50,13 @@ def _add_sim_args(p: argparse.ArgumentParser, t_end_help: str = "") -> None:
     p.add_argument("--window", type=float, default=None,
                    help=f"final window for the metrics [s], 0 < window < t_end (default {DEFAULT_WINDOW:g}, "
                         f"or t_end/3 if --t-end <= {DEFAULT_WINDOW:g})")
+    p.add_argument("--integrator", choices=("generated", "cvodes"), default="generated",
+                   help="generated: the model library's run routine (default); cvodes: the reference")
     p.add_argument("--method", choices=("adams", "bdf"), default="adams", help="CVODES method")
-    p.add_argument("--rtol", type=float, default=1e-6, help="CVODES relative tolerance")
-    p.add_argument("--atol", type=float, default=1e-8, help="CVODES absolute tolerance")
+    p.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance (default 1e-6)")
+    p.add_argument("--atol", type=float, default=1e-8, help="absolute tolerance (default 1e-8)")
+    p.add_argument("--stroke-atol", type=float, default=1e-6,
+                   help="generated integrator: absolute tolerance of eta [m], eta_dot [m/s] (default 1e-6)")
     p.add_argument("--stable-amplitude", type=float, default=1e-3,
                    help="psi and delta amplitudes below this are 'stable' [rad]")
     p.add_argument("--dominance-ratio", type=float, default=1.0,
@@ -96,7 +100,8 @@ def sim_options_from_args(args: argparse.Namespace, record: str = "window"):
     window = metrics_window(args.t_end, args.window)
     try:
         sim = SimulationOptions(t_end=args.t_end, psi0=args.psi0, start=args.start, window=window,
-                                method=args.method, reltol=args.rtol, abstol=args.atol, record=record)
+                                method=args.method, reltol=args.rtol, abstol=args.atol, record=record,
+                                integrator=args.integrator, stroke_abstol=args.stroke_atol)
         met = MetricOptions(stable_amplitude=args.stable_amplitude, dominance_ratio=args.dominance_ratio,
                             growth_tol=args.growth_tol)
     except ValueError as exc:
@@ -172,7 +177,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     summary = {"model": model.name, "model_hash": model.hash, "V": pv["V"], "Fz": pv["Fz"],
                **({"inputs": str(args.inputs)} if inputs is not None else {}),
                "status": result.status, "message": result.message, "t_stop": result.t_stop,
-               **asdict(m)}
+               **asdict(m), "integrator": result.integrator, "counters": result.counters}
     (out / "metrics.json").write_text(json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n")
     written.append(out / "metrics.json")
     print(f"{model.name} {where}: {result.status}"

@@ -33,6 +33,13 @@ class SymbolicModel:
     ``outputs`` are named algebraic expressions y(x, p) (e.g. gear length, friction
     torque) evaluated by the generated ``out`` function. ``equilibrium_guess`` is a
     start point for the straight-rolling equilibrium solve (expressions in p).
+
+    ``switching`` declares the model's switching outputs: name -> ``(s, w)``, expressions in
+    x and p, where the right-hand side changes steeply (by a finite amount) while ``s``
+    crosses zero within a layer ``|s| <~ w`` (``w > 0``, same unit as ``s``), e.g. a
+    regularized Coulomb force with s the sliding speed and w its regularization width. The
+    run driver locates sign changes of ``s`` and steps through the layer with steps sized to
+    ``w``; it knows nothing else about the physics. Default: none.
     """
 
     name: str
@@ -48,6 +55,7 @@ class SymbolicModel:
     equilibrium_guess: sp.Matrix | None = None
     default_parameter_set: str = "seed-table1"
     notes: str = ""
+    switching: Mapping[str, tuple[sp.Expr, sp.Expr]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         n = len(self.states)
@@ -73,6 +81,13 @@ class SymbolicModel:
                 raise ValueError(f"{self.name}: {label} has undeclared symbols {sorted(map(str, stray))} "
                                  f"(declared: the states {[str(s) for s in self.states]} and the "
                                  f"parameters in `params`)")
+        for label, pair in self.switching.items():
+            if len(pair) != 2:
+                raise ValueError(f"{self.name}: switching output {label!r} must be (s, w), got {pair!r}")
+            stray = set().union(*(sp.sympify(e).free_symbols for e in pair)) - allowed
+            if stray:
+                raise ValueError(f"{self.name}: switching output {label!r} has undeclared symbols "
+                                 f"{sorted(map(str, stray))}")
         if self.equilibrium_guess is None:
             object.__setattr__(self, "equilibrium_guess", sp.zeros(n, 1))
 
@@ -87,6 +102,10 @@ class SymbolicModel:
     @property
     def output_names(self) -> list[str]:
         return list(self.outputs)
+
+    @property
+    def switching_names(self) -> list[str]:
+        return list(self.switching)
 
     def rhs(self) -> sp.Matrix:
         """x_dot = M^-1 F symbolically (for tests and small models only)."""
@@ -106,6 +125,9 @@ class SymbolicModel:
             "outputs=" + ";".join(f"{k}:{sp.srepr(v)}" for k, v in self.outputs.items()),
             "eq=" + sp.srepr(self.equilibrium_guess),
         ]
+        if self.switching:  # absent when none, so models without switching keep their text
+            parts.append("switching=" + ";".join(f"{k}:{sp.srepr(s)}|{sp.srepr(w)}"
+                                                 for k, (s, w) in self.switching.items()))
         return "\n".join(parts)
 
     def equations_hash(self) -> str:

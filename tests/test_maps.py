@@ -86,6 +86,14 @@ def test_map_metadata_and_regions(reference, compiled):
     labels = smap.labels()
     assert labels[0, 0] == "stable" and labels[0, -1] == "rotational-dominant"  # low Fz / high Fz
     assert np.all(np.isfinite(ds["psi_amp"].values[ds["status"].values == 0]))
+    # the integrator's work per point, as the run reported it (Dormand-Prince: >= 6 f per step)
+    P = plan_map(m, V[:1], FZ[:1], sim=SHORT).point_params(np.array([0]))
+    from nlgshimmy.analysis.nonlinear.simulate import simulate
+
+    one = simulate(m, P[0], SHORT).counters
+    assert int(ds["n_steps"].values[0, 0]) == one["steps"] > 0
+    assert int(ds["n_f_evals"].values[0, 0]) == one["f_evals"] >= 6 * one["steps"]
+    assert int(ds["n_layer_crossings"].values.max()) == 0  # nonlinear5 declares no switching output
 
 
 def test_a_different_map_in_the_same_folder_is_refused(tmp_path, compiled):

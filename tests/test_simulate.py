@@ -83,16 +83,21 @@ def test_ninth_order_static_start_is_the_static_stroke_paper_start_the_extended_
     assert abs(y["tyre_deflection"]) < 1e-12 and y["F_tyre"] == 0.0  # tyre touching, unloaded
 
 
-def test_state_limit_and_failure_end_with_a_status_not_nan(compiled):
+@pytest.mark.parametrize("integrator, too_much_work", [("cvodes", "CV_TOO_MUCH_WORK"),
+                                                      ("generated", "step limit of 600 attempted steps")])
+def test_state_limit_and_failure_end_with_a_status_not_nan(compiled, integrator, too_much_work):
     m = compiled("nonlinear5")
     p = m.param_vector(V=50.0, Fz=1.5e5)
-    tight = SimulationOptions(t_end=30.0, limits=StateLimits(state_abs_max={"psi": 0.05}))
+    tight = SimulationOptions(t_end=30.0, limits=StateLimits(state_abs_max={"psi": 0.05}),
+                              integrator=integrator)
     r = simulate(m, p, tight)
     assert r.status == "state-limit" and "psi" in r.message and r.t_stop < 30.0
     assert np.all(np.isfinite(r.x))
     assert r.metrics().classification == "diverged"
-    r = simulate(m, p, SimulationOptions(t_end=5.0, window=1.0, monitor_rate=0.25, max_steps=100))
-    assert r.status == "failed" and "CV_TOO_MUCH_WORK" in r.message
+    # max_steps exhausted: CVODES per output interval, the generated routine per 5 s segment
+    r = simulate(m, p, SimulationOptions(t_end=30.0, window=1.0, monitor_rate=0.25, max_steps=100,
+                                         integrator=integrator))
+    assert r.status == "failed" and too_much_work in r.message and r.t_stop < 30.0
 
 
 @pytest.mark.parametrize("kw, name", [({"window": 40.0}, "window"), ({"t_end": 0.0}, "t_end"),

@@ -28,11 +28,16 @@ import numpy as np
 from ..compiled import CompiledModel
 from .file_attrs import common_attrs, flat_attrs, options_from_attrs
 from .metrics import CLASSES, METRIC_DESCRIPTIONS, METRIC_NAMES, METRIC_UNITS, NO_SHIMMY, MetricOptions
+from .run_driver import COUNTER_NAMES
 from .simulate import STATUSES, SimulationOptions, simulate
 from .sweep_backends import ChunkFailure, make_backend
 
 MAP_FILE = "map.nc"
 PARTIAL = "partial"
+#: per-point integrator work stored with every map (``n_<name>`` variables; 0 if not counted)
+MAP_COUNTERS = ("steps", "f_evals", "rejected", "layer_crossings")
+assert set(MAP_COUNTERS) <= set(COUNTER_NAMES)
+RECORD_KEYS = ("metrics", "status", "classification", "t_stop", *(f"n_{c}" for c in MAP_COUNTERS))
 
 
 class MapError(ValueError):
@@ -89,13 +94,15 @@ class MapPlan:
 
 def compute_chunk(manifest: str, chunk_id: int, P: np.ndarray, sim: SimulationOptions,
                   met: MetricOptions) -> dict[str, np.ndarray]:
-    """Simulate and measure the points P [k, np]: metrics [k, m], status/class codes, t_stop."""
+    """Simulate and measure the points P [k, np]: metrics [k, m], status/class codes, t_stop,
+    and the integrator's counters ``n_steps``, ``n_f_evals``, ... [k]."""
     from .sweep_backends import worker_model
 
     model = worker_model(manifest)
     k = P.shape[0]
     out = {"metrics": np.full((k, len(METRIC_NAMES)), math.nan), "status": np.zeros(k, np.int8),
            "classification": np.zeros(k, np.int8), "t_stop": np.zeros(k)}
+    out.update({f"n_{c}": np.zeros(k, np.int64) for c in MAP_COUNTERS})
     for i, p in enumerate(P):
         r = simulate(model, p, sim)
         m = r.metrics(met)
@@ -103,10 +110,11 @@ def compute_chunk(manifest: str, chunk_id: int, P: np.ndarray, sim: SimulationOp
         out["status"][i] = STATUSES.index(r.status)
         out["classification"][i] = CLASSES.index(m.classification)
         out["t_stop"][i] = r.t_stop
+        for c in MAP_COUNTERS:
+            out[f"n_{c}"][i] = r.counters.get(c, 0)
     return out
 
 
-RECORD_KEYS = ("metrics", "status", "classification", "t_stop")
 FAILED = STATUSES.index("failed")
 
 
@@ -248,7 +256,7 @@ def run_map(plan: MapPlan, out_dir: str | Path | None = None, workers: int = 1,
             on_points=None) -> ShimmyMap:
     """Compute (or resume) the map of ``plan``; with ``out_dir`` persist and write ``map.nc``.
 
-    Points whose run failed (status ``failed``: no equilibrium, CVODES stopped inside the
+    Points whose run failed (status ``failed``: no equilibrium, the integrator stopped inside the
     limits) or whose chunk raised or lost its worker are in the map with status ``failed``;
     ``ShimmyMap.failures`` lists the chunk errors, and a rerun retries those points. With
     ``out_dir`` the folder is locked for the run (:class:`.folder_lock.FolderBusy` if another
@@ -310,7 +318,8 @@ def _compute(plan: MapPlan, store: PartialStore | None, workers: int, scheduler:
 def _failed_records(k: int) -> dict[str, np.ndarray]:
     """Records of k points whose chunk did not return: status and class ``failed``, NaN metrics."""
     return {"metrics": np.full((k, len(METRIC_NAMES)), math.nan), "status": np.full(k, FAILED, np.int8),
-            "classification": np.full(k, CLASSES.index("failed"), np.int8), "t_stop": np.zeros(k)}
+            "classification": np.full(k, CLASSES.index("failed"), np.int8), "t_stop": np.zeros(k),
+            **{f"n_{c}": np.zeros(k, np.int64) for c in MAP_COUNTERS}}
 
 
 def _points_text(plan: MapPlan, index: np.ndarray, show: int = 3) -> str:
@@ -363,6 +372,10 @@ def _assemble(plan: MapPlan, done: dict[int, dict]):
                       {"long_name": "simulated time reached", "units": "s",
                        "comment": "sim_t_end for a run that ended ok, else the end of the last "
                                   "integrated segment"})
+    for c in MAP_COUNTERS:
+        key = f"n_{c}"
+        counts = np.array([done[i].get(key, 0) for i in order], dtype=np.int64).reshape(shape)
+        data[key] = (("V", "Fz"), counts, {"long_name": f"integrator {c.replace('_', ' ')} per run"})
     pset = dict(zip(plan.model.param_names, plan.p_base.tolist(), strict=True))
     pset.pop("V"), pset.pop("Fz")  # the coordinates
     attrs = common_attrs(plan.model.name, plan.model.hash, plan.model.family, pset, asdict(plan.sim),

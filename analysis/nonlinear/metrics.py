@@ -3,14 +3,17 @@
 Definitions (``docs/simulation.md``), all over the final window of a run (default the last
 5 s of 30 s):
 
-* amplitude of a signal = half its peak-to-peak value in the window (rad or m); sampled at
-  f_s it is low by at most 1 - cos(pi f / f_s) (5e-4 for 10 Hz at 1 kHz);
+* amplitude of a signal = half its peak-to-peak value in the window (rad or m), over the
+  samples and the run's extrema refined on the dense output (``SimulationResult.extrema``,
+  generated integrator); from samples alone at f_s it is low by up to 1 - cos(pi f / f_s)
+  (5e-4 for 10 Hz at 1 kHz);
 * strokes: ``delta* = delta l_g`` and ``beta* = beta l_g`` with the gear length l_g(t) of the
   model (its ``lg`` output, else the ``lg0`` parameter) [m]; axial stroke = amplitude of eta [m];
 * dominant frequency [Hz] of the larger DoF (psi or delta, in rad) from its mean crossings,
   linearly interpolated (NaN when it does not oscillate);
 * growth rate [1/s] of that DoF: slope of ln(half swing between consecutive extrema) against
-  time over the window (negative: still decaying, ~0: limit cycle, positive: still growing);
+  time over the window (refined extrema when the run has them, else the samples' extrema)
+  (negative: still decaying, ~0: limit cycle, positive: still growing);
   NaN below ``noise_factor`` times the run's absolute tolerance (a fully decayed response
   at the integrator's atol has a growth rate of random sign);
 * mean stroke rate ``eta_rate`` [m/s]: least-squares slope of eta over the window; the
@@ -153,19 +156,26 @@ def crossing_frequency(t: np.ndarray, signal: np.ndarray) -> float:
 
 
 def growth_rate(t: np.ndarray, signal: np.ndarray) -> float:
-    """Exponential growth rate [1/s] of the oscillation envelope: least-squares slope of
-    ln(half swing) against time, half swings taken between consecutive extrema (offset-free;
-    NaN with fewer than 3 swings)."""
+    """Exponential growth rate [1/s] of the oscillation envelope of a sampled signal (its
+    extrema between samples, then :func:`envelope_growth_rate`)."""
     s = np.asarray(signal, dtype=float)
     d = np.diff(s)
     ext = np.nonzero(d[:-1] * d[1:] < 0)[0] + 1
-    if ext.size < 4:
+    return envelope_growth_rate(np.asarray(t)[ext], s[ext])
+
+
+def envelope_growth_rate(t_ext: np.ndarray, x_ext: np.ndarray) -> float:
+    """Growth rate [1/s] from successive extrema (t_ext [s], x_ext): least-squares slope of
+    ln(half swing) against time, half swings between consecutive extrema (offset-free; NaN
+    with fewer than 3 swings)."""
+    t_ext, s = np.asarray(t_ext, dtype=float), np.asarray(x_ext, dtype=float)
+    if s.size < 4:
         return math.nan
-    swing = 0.5 * np.abs(np.diff(s[ext]))
+    swing = 0.5 * np.abs(np.diff(s))
     ok = swing > 0
     if np.count_nonzero(ok) < 3:
         return math.nan
-    t_mid = 0.5 * (t[ext[1:]] + t[ext[:-1]])
+    t_mid = 0.5 * (t_ext[1:] + t_ext[:-1])
     return float(np.polyfit(t_mid[ok], np.log(swing[ok]), 1)[0])
 
 
@@ -199,19 +209,40 @@ def response_metrics(result, options: MetricOptions | None = None) -> ResponseMe
     t = result.t[w]
     names = result.state_names
 
+    extrema = getattr(result, "extrema", None) or {}
+    t0 = result.window_start - 1e-12
+
     def win(name):
         return result.x[names.index(name)][w] if name in names else None
+
+    def refined(name):
+        """extrema (t, x) in the window refined on the dense output, or None"""
+        if name not in extrema:
+            return None
+        te, xe = (np.asarray(a, dtype=float) for a in extrema[name])
+        keep = te >= t0
+        return te[keep], xe[keep]
+
+    def with_extrema(name):
+        s = win(name)
+        ext = refined(name)
+        return s if ext is None else np.concatenate([s, ext[1]])
 
     lg = _gear_length(result, w) if ("delta" in names or "beta" in names) else math.nan
     amps = {}
     for dof in ("psi", "delta", "beta", "eta"):
-        s = win(dof)
-        amps[dof] = half_peak_to_peak(s) if s is not None else math.nan
-    stroke = {d: half_peak_to_peak(win(d) * lg) if d in names else math.nan for d in ("delta", "beta")}
+        amps[dof] = half_peak_to_peak(with_extrema(dof)) if dof in names else math.nan
+    stroke = {d: _stroke_amplitude(result, w, win(d), lg, refined(d)) if d in names else math.nan
+              for d in ("delta", "beta")}
     eta = win("eta")
     lead = "psi" if amps["psi"] >= amps["delta"] or math.isnan(amps["delta"]) else "delta"
     atol = result.options.abstol if result.options is not None else 0.0
-    rate = growth_rate(t, win(lead)) if amps[lead] > o.noise_factor * atol else math.nan
+    if amps[lead] <= o.noise_factor * atol:
+        rate = math.nan
+    elif refined(lead) is not None:
+        rate = envelope_growth_rate(*refined(lead))
+    else:
+        rate = growth_rate(t, win(lead))
     cls = classify(amps["psi"], amps["delta"], "ok", o, rate, _grew(result))
     return ResponseMetrics(amps["psi"], amps["delta"], stroke["delta"], amps["beta"], stroke["beta"],
                            amps["eta"], float(np.mean(eta)) if eta is not None else math.nan,
@@ -234,6 +265,16 @@ def _grew(result) -> bool:
     peak = max(float(np.max(np.abs(result.x[result.state_names.index(d)])))
                for d in ("psi", "delta") if d in result.state_names)
     return peak > DECAY_PEAK_FACTOR * abs(result.options.psi0)
+
+
+def _stroke_amplitude(result, w: np.ndarray, s: np.ndarray, lg, ext) -> float:
+    """Half peak-to-peak of s * l_g [m]; the refined extrema count with l_g interpolated at
+    their times (l_g varies slowly, with the stroke)."""
+    values = s * lg
+    if ext is not None and ext[0].size:
+        lg_e = np.interp(ext[0], result.t[w], lg) if np.ndim(lg) else lg
+        values = np.concatenate([values, ext[1] * lg_e])
+    return half_peak_to_peak(values)
 
 
 def _gear_length(result, w: np.ndarray):

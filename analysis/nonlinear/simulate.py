@@ -2,8 +2,11 @@
 
 The paper's protocol is the default: inputs V and Fz are steps (constant parameters), 30 s
 of simulated time, psi(0) = 0.02 rad, every other state at the static equilibrium. The
-integrator is CVODES (CasADi) on the model's compiled ``dae`` external and its generated
-Jacobian: chosen by measurement (``bench/bench_simulate.py``, ``docs/simulation.md``).
+default integrator is the model library's generated run routine (:mod:`.run_driver`: a
+whole run in C, Dormand-Prince 5(4) with dense output, switching layers, an implicit pair
+for stiff stretches); CVODES (CasADi) on the compiled ``dae`` external stays as the
+reference (``integrator="cvodes"``). Chosen by measurement (``bench/bench_simulate.py``,
+``docs/simulation.md``).
 
 Samples are kept only where the metrics need them: ``sample_rate`` (1 kHz) over the last
 ``window`` seconds, plus a coarse ``monitor_rate`` record before it (or the whole history at
@@ -28,6 +31,12 @@ from ..compiled import CompiledModel
 STATUSES = ("ok", "diverged", "failed", "state-limit")
 #: initial states of :func:`initial_state` (SimulationOptions.start)
 START_MODES = ("paper", "static")
+INTEGRATORS = ("generated", "cvodes")
+STIFFNESS = ("auto", "explicit", "implicit")
+#: states whose absolute tolerance is ``SimulationOptions.stroke_abstol``
+STROKE_STATES = ("eta", "eta_dot")
+#: states whose extrema the generated driver refines for the metrics
+EXTREMA_STATES = ("psi", "delta", "beta", "eta")
 
 #: default bound on the memory of the samples one run keeps [bytes] (``simulate --max-memory``)
 DEFAULT_MAX_MEMORY = 2e9
@@ -67,8 +76,18 @@ class SimulationOptions:
     (static equilibrium; the only start of models without a stroke); window: final window kept at
     ``sample_rate`` for the metrics [s], 0 < window < t_end; monitor_rate: sample rate before the window [Hz];
     record: "window" (default) or "full" (whole history at sample_rate); segment: length of
-    the integration pieces between limit checks [s]; method: CVODES multistep method "bdf" or
-    "adams"; reltol, abstol: CVODES tolerances; max_steps: per output interval.
+    the CVODES integration pieces between limit checks [s]; method: CVODES multistep method
+    "bdf" or "adams"; reltol, abstol: tolerances (both integrators); max_steps: CVODES: per
+    output interval; generated: attempted steps per ``segment`` of simulated time.
+
+    integrator: "generated" (the model library's run routine, default) or "cvodes" (the
+    reference). Generated only: stroke_abstol: absolute tolerance of the stroke states eta
+    [m] and eta_dot [m/s] (None: abstol); stiffness: "explicit" (Dormand-Prince, default:
+    fastest at stable points too, measured), "auto" (switched to the implicit Rosenbrock pair
+    while the explicit step is stability-limited) or "implicit"; layers: step through the
+    model's switching layers (False: plain step control); layer_margin: the layer spans
+    |s| <= layer_margin w; layer_step: step inside a
+    layer as a fraction of its crossing time w / |ds/dt|.
     """
 
     t_end: float = 30.0
@@ -84,6 +103,12 @@ class SimulationOptions:
     abstol: float = 1e-8
     max_steps: int = 200_000
     limits: StateLimits = field(default_factory=StateLimits)
+    integrator: str = "generated"
+    stroke_abstol: float | None = 1e-6
+    stiffness: str = "explicit"
+    layers: bool = True
+    layer_margin: float = 2.0
+    layer_step: float = 1.0
 
     def __post_init__(self) -> None:
         _check(self.t_end > 0 and math.isfinite(self.t_end), "t_end", self.t_end, "(0, inf) s")
@@ -99,6 +124,12 @@ class SimulationOptions:
         _check(abs(self.psi0) < 1.0, "psi0", self.psi0, "(-1, 1) rad")
         _check(self.start in START_MODES, "start", self.start, " or ".join(map(repr, START_MODES)))
         _check(self.max_steps >= 100, "max_steps", self.max_steps, ">= 100")
+        _check(self.integrator in INTEGRATORS, "integrator", self.integrator, " or ".join(INTEGRATORS))
+        _check(self.stiffness in STIFFNESS, "stiffness", self.stiffness, ", ".join(STIFFNESS))
+        _check(self.stroke_abstol is None or 0 < self.stroke_abstol < 1, "stroke_abstol",
+               self.stroke_abstol, "None or (0, 1)")
+        _check(0 < self.layer_margin < 100, "layer_margin", self.layer_margin, "(0, 100)")
+        _check(0 < self.layer_step <= 10, "layer_step", self.layer_step, "(0, 10]")
 
     def to_attrs(self) -> dict:
         """Flat dict for file attributes (limits as text)."""
@@ -119,6 +150,10 @@ class SimulationResult:
     ``status`` is one of ``STATUSES``; ``t_stop`` the time reached [s]; ``message`` explains a
     status other than "ok". ``window_start`` marks the metrics window [s]. ``state_units`` and
     ``output_units`` are the SI units of the states and outputs ("" if unknown).
+    ``integrator`` names the integrator; ``counters`` its work (steps, f_evals, rejected,
+    layer_crossings, ... : deterministic, unlike times); ``extrema`` state name -> (t [k] s,
+    value [k]) of the local extrema in the window refined on the dense output (generated
+    integrator only; the metrics use them).
     """
 
     model: str
@@ -147,6 +182,9 @@ class SimulationResult:
             return {}
         vals = self.inputs.at(self.t).reshape(self.t.size, -1)
         return {n: vals[:, j] for j, n in enumerate(self.inputs.names)}
+    integrator: str = "cvodes"
+    counters: dict = field(default_factory=dict)
+    extrema: dict = field(default_factory=dict)
 
     def units(self) -> dict[str, str]:
         """name -> SI unit of ``time``, every state and every output ("" if unknown)."""
@@ -204,7 +242,8 @@ class SimulationResult:
                              asdict(self.options) if self.options is not None else {},
                              f"nlgshimmy time history of model {self.model}")
         attrs.update({"status": self.status, "t_stop": self.t_stop, "window_start": self.window_start,
-                      "message": self.message})
+                      "message": self.message, "integrator": self.integrator})
+        attrs.update({f"n_{k}": int(v) for k, v in self.counters.items()})  # the integrator's work
         time_attrs = {"long_name": "time", "units": "s", "comment": "simulated time from the start "
                       "(t = 0: static equilibrium with psi = sim_psi0)"}
         return xr.Dataset(data, coords={"time": ("time", self.t, time_attrs)}, attrs=attrs)
@@ -417,6 +456,9 @@ def simulate(model: CompiledModel, p, options: SimulationOptions | None = None,
     ``inputs`` (an :class:`~.inputs.InputSchedule`) makes the parameters it names
     piecewise-linear in time (the others stay at ``p``); the default start is then the static
     equilibrium at the inputs of t = 0, and ``result.p`` holds the parameters at t = 0.
+    With the generated integrator the run routine interpolates the schedule itself (any object
+    with ``t`` [k] s increasing, ``names`` and ``values`` [k, m] works) and never steps across
+    a knot.
     Returns a :class:`SimulationResult`; never raises on integration trouble (see status).
     Refuses (:class:`MemoryLimitError`) a run whose samples would exceed ``max_memory`` [B]
     (:func:`check_memory`). ``progress``: a tqdm bar of simulated time on stderr (shown only
@@ -427,8 +469,11 @@ def simulate(model: CompiledModel, p, options: SimulationOptions | None = None,
     p = np.asarray(p, dtype=float)
     if p.shape != (model.n_params,):
         raise ValueError(f"parameter vector has shape {p.shape}, {model.name} needs ({model.n_params},)")
-    advance = _step_input_advance(model, p, opts)
-    if inputs is not None:
+    counters = dict.fromkeys(("steps", "f_evals", "rejected", "jac_evals"), 0)
+    advance = _step_input_advance(model, p, opts, counters)
+    if inputs is not None and opts.integrator == "generated":
+        p = np.asarray(inputs.params_at(model, p, 0.0), dtype=float).reshape(model.n_params)
+    elif inputs is not None:
         from .inputs import ScheduleStepper
 
         stepper = ScheduleStepper(model, p, inputs, opts)
@@ -442,6 +487,12 @@ def simulate(model: CompiledModel, p, options: SimulationOptions | None = None,
         x = np.asarray(x0, dtype=float).copy()
     if x.shape != (model.n_states,):
         raise ValueError(f"x0 has shape {x.shape}, {model.name} needs ({model.n_states},)")
+    if opts.integrator == "generated":  # one call: the bar (runs > 2 s only) jumps at the end
+        bar = _progress_bar(opts, progress)
+        result = _simulate_generated(model, p, x, opts, inputs)
+        bar.update(result.t_stop)
+        bar.close()
+        return result
     ts, xs, ys_all = [np.zeros(1)], [x[:, None]], [outputs_along(model, x[:, None], p)]
     status, message, t_stop = "ok", "", 0.0
     bar = _progress_bar(opts, progress)
@@ -471,16 +522,101 @@ def simulate(model: CompiledModel, p, options: SimulationOptions | None = None,
     return SimulationResult(model.name, list(model.state_names), list(model.output_names), t, xall,
                             yall, status, float(t_stop),
                             opts.t_end - opts.window, message, p.copy(), list(model.param_names), opts,
-                            inputs=inputs, **_model_info(model))
+                            inputs=inputs, **_model_info(model), integrator="cvodes", counters=counters)
 
 
-def _step_input_advance(model: CompiledModel, p: np.ndarray, opts: SimulationOptions):
-    """advance(x, start, duration, rate) -> (times, states, p) for constant parameters ``p``."""
+def _step_input_advance(model: CompiledModel, p: np.ndarray, opts: SimulationOptions,
+                        counters: dict | None = None):
+    """advance(x, start, duration, rate) -> (times, states, p) for constant parameters ``p``;
+    adds CVODES' statistics to ``counters`` (steps, f_evals, rejected, jac_evals)."""
     def advance(x: np.ndarray, start: float, duration: float, rate: float):
         integ, grid = _integrator(model, duration, rate, opts)
-        return start + grid, np.asarray(integ(x0=x, p=p)["xf"]), p
+        xf = np.asarray(integ(x0=x, p=p)["xf"])
+        if counters is not None:
+            st = integ.stats()
+            for key, name in (("steps", "nsteps"), ("f_evals", "nfevals"), ("rejected", "netfails"),
+                              ("jac_evals", "nlinsetups")):
+                counters[key] += int(st.get(name, 0))
+        return start + grid, xf, p
 
     return advance
+
+
+def sample_times(opts: SimulationOptions) -> np.ndarray:
+    """The output grid [s]: t = 0, ``monitor_rate`` (or ``sample_rate`` with record="full")
+    before the window, ``sample_rate`` in it (the CVODES path's segment grids, joined)."""
+    pieces = [np.zeros(1)]
+    for start, dur, rate in _segments(opts):
+        k = max(1, int(round(dur * rate)))
+        pieces.append(start + np.linspace(dur / k, dur, k))
+    return np.concatenate(pieces)
+
+
+def _simulate_generated(model: CompiledModel, p: np.ndarray, x0: np.ndarray, opts: SimulationOptions,
+                        inputs) -> SimulationResult:
+    """One call of the library's run routine (:mod:`.run_driver`)."""
+    from . import run_driver
+
+    names = model.state_names
+    atol = np.full(model.n_states, opts.abstol)
+    if opts.stroke_abstol is not None:
+        for s in STROKE_STATES:
+            if s in names:
+                atol[names.index(s)] = opts.stroke_abstol
+    lim = opts.limits
+    xmax = np.full(model.n_states, np.inf)
+    for name, bound in lim.state_abs_max.items():
+        if name in names:
+            xmax[names.index(name)] = bound
+    ymin = np.full(max(len(model.output_names), 1), -np.inf)
+    for name, lo in lim.output_min.items():
+        if name in model.output_names:
+            ymin[model.output_names.index(name)] = lo
+    ext = tuple(names.index(s) for s in EXTREMA_STATES if s in names)
+    n_pieces = max(1, math.ceil(opts.t_end / opts.segment - 1e-9))
+    settings = run_driver.DriverSettings(
+        t_end=opts.t_end, rtol=opts.reltol, atol=atol, max_steps=opts.max_steps * n_pieces,
+        stiff_mode=opts.stiffness, layers=opts.layers, layer_margin=opts.layer_margin,
+        layer_step=opts.layer_step, t_samples=sample_times(opts), x_abs_max=xmax,
+        divergence_factor=lim.divergence_factor, y_min=ymin, ext_states=ext,
+        ext_t0=opts.t_end - opts.window, ext_cap=int(opts.window * 4000) + 64)
+    r = run_driver.run(model, p, x0, settings, inputs)
+    message = _driver_message(model, r, opts, settings)
+    extrema = {names[i]: v for i, v in r.extrema.items()}
+    return SimulationResult(model.name, list(names), list(model.output_names), r.t, r.x, r.y, r.status,
+                            r.t_stop, opts.t_end - opts.window, message, p.copy(),
+                            list(model.param_names), opts, inputs=inputs, **_model_info(model),
+                            integrator="generated",
+                            counters=r.counters, extrema=extrema)
+
+
+def _driver_message(model: CompiledModel, r, opts: SimulationOptions, s) -> str:
+    """Text of a non-ok status of the generated run routine (the CVODES path's wording)."""
+    if r.status == "ok":
+        return ""
+    lim, names, where = opts.limits, model.state_names, f"at t = {r.t_stop:.6g} s"
+    reason = r.reason
+    if reason == 1:
+        return ("f is not finite at the initial state" if r.which == -3
+                else f"non-finite state or output {where}")
+    if reason == 2:
+        bound = lim.state_abs_max[names[r.which]]
+        return f"|{names[r.which]}| reached {r.value:.3g} > {lim.divergence_factor:g} x {bound:g} {where}"
+    if reason == 3:
+        bound = lim.state_abs_max[names[r.which]]
+        return f"|{names[r.which]}| reached {r.value:.3g} > limit {bound:g} {where}"
+    if reason == 4:
+        name = model.output_names[r.which]
+        return f"output {name} reached {r.value:.3g} <= {lim.output_min[name]:g} {where}"
+    if reason == 5:
+        return (f"integrator stopped {where}: step limit of {s.max_steps} attempted steps reached "
+                f"(max_steps = {opts.max_steps} per {opts.segment:g} s segment)")
+    if reason == 6:
+        return (f"integrator stopped {where}: step size underflow (f not finite or the error test "
+                f"failing at every step size)")
+    if reason == 7:
+        return "integrator could not allocate its work memory"
+    return f"integrator stopped {where} (reason code {reason})"
 
 
 def _progress_bar(opts: SimulationOptions, show: bool):
@@ -494,7 +630,8 @@ def _not_started(model: CompiledModel, p: np.ndarray, opts: SimulationOptions, w
     x = model.equilibrium_guess(p)[:, None]
     return SimulationResult(model.name, list(model.state_names), list(model.output_names), np.zeros(1), x,
                             outputs_along(model, x, p), "failed", 0.0, opts.t_end - opts.window, why,
-                            p.copy(), list(model.param_names), opts, **_model_info(model))
+                            p.copy(), list(model.param_names), opts, **_model_info(model),
+                            integrator=opts.integrator)
 
 
 def _param_unit(name: str) -> str:

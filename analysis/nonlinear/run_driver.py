@@ -1,0 +1,190 @@
+"""The generated run routine: a whole simulation in C, called once per run (ctypes).
+
+Every model library contains ``nlg_run`` (``codegen/run_driver.c``): an embedded
+Dormand-Prince 5(4) pair with PI step control, per-state tolerances and dense output, an
+ode23s Rosenbrock pair for stiff stretches, the model's switching layers, the samples of the
+metrics window, the extrema of the tracked states refined on the dense output, the state and
+output limit checks and the counters. Python only prepares arrays and reads the results:
+no Python or CasADi runs inside the integration. ctypes releases the GIL during the call and
+the routine keeps no static state, so threads can run points in parallel.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+
+_D = ctypes.POINTER(ctypes.c_double)
+_I = ctypes.POINTER(ctypes.c_int)
+_L = ctypes.POINTER(ctypes.c_long)
+
+#: C status codes -> the statuses of :mod:`.simulate`
+STATUS_CODES = ("ok", "diverged", "failed", "state-limit")
+STIFF_MODES = {"explicit": 0, "auto": 1, "implicit": 2}
+#: counters returned with every run, in this order
+COUNTER_NAMES = ("steps", "f_evals", "rejected", "layer_crossings", "jac_evals", "stiff_steps",
+                 "stiff_switches", "layer_rejects", "sw_evals")
+
+
+class _Run(ctypes.Structure):
+    _fields_ = [
+        ("n", ctypes.c_int), ("np", ctypes.c_int), ("ny", ctypes.c_int), ("nsw", ctypes.c_int),
+        ("t0", ctypes.c_double), ("t_end", ctypes.c_double), ("h0", ctypes.c_double),
+        ("hmax", ctypes.c_double), ("rtol", ctypes.c_double), ("atol", _D),
+        ("max_steps", ctypes.c_long), ("stiff_mode", ctypes.c_int), ("layers", ctypes.c_int),
+        ("layer_margin", ctypes.c_double), ("layer_step", ctypes.c_double),
+        ("n_samples", ctypes.c_long), ("t_samples", _D), ("x_samples", _D), ("y_samples", _D),
+        ("x_abs_max", _D), ("divergence_factor", ctypes.c_double), ("y_min", _D),
+        ("n_ext", ctypes.c_int), ("ext_index", _I), ("ext_t0", ctypes.c_double),
+        ("ext_cap", ctypes.c_long), ("ext_t", _D), ("ext_x", _D), ("ext_count", _L),
+        ("n_knots", ctypes.c_int), ("n_sched", ctypes.c_int), ("knot_t", _D),
+        ("sched_index", _I), ("sched_values", _D),
+        ("steps", ctypes.c_long), ("rejected", ctypes.c_long), ("f_evals", ctypes.c_long),
+        ("jac_evals", ctypes.c_long), ("sw_evals", ctypes.c_long),
+        ("layer_crossings", ctypes.c_long), ("layer_rejects", ctypes.c_long),
+        ("stiff_steps", ctypes.c_long), ("stiff_switches", ctypes.c_long),
+        ("n_samples_done", ctypes.c_long), ("t_stop", ctypes.c_double), ("h_last", ctypes.c_double),
+        ("status", ctypes.c_int), ("reason", ctypes.c_int), ("which", ctypes.c_int),
+        ("value", ctypes.c_double),
+    ]
+
+
+_LIBS: dict = {}
+_LOCK = threading.Lock()
+
+
+class DriverError(RuntimeError):
+    """The model library has no (or an incompatible) run routine: rebuild it."""
+
+
+def _library(model):
+    path = str(model.library_path)
+    with _LOCK:
+        if path not in _LIBS:
+            lib = ctypes.CDLL(path)
+            try:
+                fn = lib.nlg_run
+            except AttributeError:
+                raise DriverError(f"{model.name}: library {path} has no run routine; run "
+                                  f"`nlgshimmy regenerate --model {model.name} --force`") from None
+            lib.nlg_run_struct_size.restype = ctypes.c_long
+            if lib.nlg_run_struct_size() != ctypes.sizeof(_Run):
+                raise DriverError(f"{model.name}: run routine of {path} does not match this "
+                                  f"nlgshimmy (struct size); run `nlgshimmy regenerate --force`")
+            fn.argtypes = [ctypes.POINTER(_Run), _D, _D]
+            fn.restype = ctypes.c_int
+            _LIBS[path] = lib
+        return _LIBS[path]
+
+
+@dataclass
+class DriverSettings:
+    """Everything the C routine needs besides x0 and p (SI units: s, state units)."""
+
+    t_end: float
+    rtol: float
+    atol: np.ndarray                 # [n]
+    max_steps: int
+    stiff_mode: str = "auto"
+    layers: bool = True
+    layer_margin: float = 2.0
+    layer_step: float = 0.5
+    t_samples: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    x_abs_max: np.ndarray | None = None  # [n], inf: unbounded
+    divergence_factor: float = 10.0
+    y_min: np.ndarray | None = None      # [ny], -inf: unbounded
+    ext_states: tuple[int, ...] = ()
+    ext_t0: float = math.inf
+    ext_cap: int = 0
+    hmax: float = 0.0                    # 0: no limit
+    h0: float = 0.0                      # 0: automatic
+
+
+@dataclass
+class DriverResult:
+    """Raw results: samples up to the stop, extrema per tracked state, status and counters."""
+
+    t: np.ndarray
+    x: np.ndarray                    # [n, k]
+    y: np.ndarray                    # [ny, k]
+    status: str
+    reason: int
+    which: int
+    value: float
+    t_stop: float
+    counters: dict
+    extrema: dict                    # state index -> (t [m], value [m]); absent on overflow
+
+
+def _ptr(a: np.ndarray | None, ctype=_D):
+    return None if a is None else a.ctypes.data_as(ctype)
+
+
+def run(model, p: np.ndarray, x0: np.ndarray, s: DriverSettings, inputs=None) -> DriverResult:
+    """One run of the generated routine; ``inputs`` (duck-typed: ``t`` [k] s increasing,
+    ``names`` parameter names, ``values`` [k, m]) makes those parameters piecewise linear in t."""
+    lib = _library(model)
+    n, npar, ny = model.n_states, model.n_params, len(model.output_names)
+    nsw = len(getattr(model.entry, "switching_names", []) or [])
+    ts = np.ascontiguousarray(s.t_samples, dtype=float)
+    k = ts.size
+    xs = np.zeros((k, n))
+    ys = np.zeros((k, max(ny, 1)))
+    atol = np.ascontiguousarray(s.atol, dtype=float)
+    xmax = np.ascontiguousarray(s.x_abs_max if s.x_abs_max is not None else np.full(n, np.inf), float)
+    ymin = np.ascontiguousarray(s.y_min if s.y_min is not None else np.full(max(ny, 1), -np.inf), float)
+    ext_idx = np.ascontiguousarray(s.ext_states, dtype=np.intc)
+    cap = max(int(s.ext_cap), 1)
+    ext_t = np.zeros((max(ext_idx.size, 1), cap))
+    ext_x = np.zeros_like(ext_t)
+    ext_n = np.zeros(max(ext_idx.size, 1), dtype=np.int_)
+    r = _Run(n=n, np=npar, ny=ny, nsw=nsw, t0=0.0, t_end=float(s.t_end), h0=float(s.h0),
+             hmax=float(s.hmax), rtol=float(s.rtol), atol=_ptr(atol), max_steps=int(s.max_steps),
+             stiff_mode=STIFF_MODES[s.stiff_mode], layers=int(bool(s.layers)),
+             layer_margin=float(s.layer_margin), layer_step=float(s.layer_step), n_samples=k,
+             t_samples=_ptr(ts), x_samples=_ptr(xs), y_samples=_ptr(ys), x_abs_max=_ptr(xmax),
+             divergence_factor=float(s.divergence_factor), y_min=_ptr(ymin), n_ext=ext_idx.size,
+             ext_index=_ptr(ext_idx, _I), ext_t0=float(s.ext_t0), ext_cap=cap, ext_t=_ptr(ext_t),
+             ext_x=_ptr(ext_x), ext_count=_ptr(ext_n, _L))
+    keep = []  # arrays that must outlive the call
+    if inputs is not None:
+        knots, idx, vals = schedule_arrays(model, inputs)
+        keep += [knots, idx, vals]
+        r.n_knots, r.n_sched = knots.size, idx.size
+        r.knot_t, r.sched_index, r.sched_values = _ptr(knots), _ptr(idx, _I), _ptr(vals)
+    p = np.ascontiguousarray(p, dtype=float)
+    x0 = np.ascontiguousarray(x0, dtype=float)
+    lib.nlg_run(ctypes.byref(r), _ptr(x0), _ptr(p))
+    done = int(r.n_samples_done)
+    extrema = {}
+    for e, i in enumerate(ext_idx.tolist()):
+        c = int(ext_n[e])
+        if c <= cap:
+            extrema[i] = (ext_t[e, :c].copy(), ext_x[e, :c].copy())
+    counters = {name: int(getattr(r, name)) for name in COUNTER_NAMES}
+    del keep
+    return DriverResult(ts[:done].copy(), xs[:done].T.copy(), ys[:done, :ny].T.copy(),
+                        STATUS_CODES[r.status], int(r.reason), int(r.which), float(r.value),
+                        float(r.t_stop), counters, extrema)
+
+
+def schedule_arrays(model, inputs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(knot times [k], parameter indices [m], values [k, m]) of a time-varying input schedule,
+    checked: times finite and strictly increasing, names parameters of the model."""
+    t = np.ascontiguousarray(np.asarray(inputs.t, dtype=float).ravel())
+    names = list(inputs.names)
+    vals = np.ascontiguousarray(np.asarray(inputs.values, dtype=float).reshape(t.size, len(names)))
+    if t.size == 0 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise ValueError("inputs.t: knot times must be finite and strictly increasing (s)")
+    if not np.all(np.isfinite(vals)):
+        raise ValueError("inputs.values must be finite")
+    unknown = [nm for nm in names if nm not in model.param_names]
+    if unknown:
+        raise ValueError(f"inputs.names {unknown} are not parameters of {model.name}; "
+                         f"it has {model.param_names}")
+    idx = np.array([model.param_names.index(nm) for nm in names], dtype=np.intc)
+    return t, idx, vals
