@@ -135,11 +135,11 @@ def casadi_functions(model: SymbolicModel) -> dict[str, ca.Function]:
     p_only = Translator({s: p[i] for i, s in enumerate(model.params)})
     xeq = p_only.matrix(sp.Matrix(model.equilibrium_guess))
     q_of_p, q, rhs_q = _hoisted_rhs(model, x, p)
-    v = ca.SX.sym("v", n)
+    v_sw = ca.SX.sym("v", n)  # the direction of sw's rate (the driver passes f)
     if n_sw:
         s_vec = ca.vertcat(*sw_sx[0::2])
         w_vec = ca.vertcat(*sw_sx[1::2])
-        sw_out = ca.vertcat(s_vec, w_vec, ca.jtimes(s_vec, x, v))
+        sw_out = ca.vertcat(s_vec, w_vec, ca.jtimes(s_vec, x, v_sw))
     else:
         sw_out = ca.SX(0, 1)
     opts = {"cse": True}
@@ -158,7 +158,7 @@ def casadi_functions(model: SymbolicModel) -> dict[str, ca.Function]:
                            ["C"], opts),
         "out": ca.Function("out", [x, p], [dense(y)], ["x", "p"], ["y"], opts),
         "xeq": ca.Function("xeq", [p], [dense(xeq)], ["p"], ["x"], opts),
-        "sw": ca.Function("sw", [x, p, v], [dense(sw_out)], ["x", "p", "v"], ["sw"], opts),
+        "sw": ca.Function("sw", [x, p, v_sw], [dense(sw_out)], ["x", "p", "v"], ["sw"], opts),
         "q": ca.Function("q", [p], [dense(q_of_p)], ["p"], ["q"], opts),
         "f_q": ca.Function("f_q", [x, q], [dense(rhs_q)], ["x", "q"], ["xdot"], opts),
         "dae": ca.Function(

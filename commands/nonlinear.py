@@ -51,12 +51,12 @@ def _add_sim_args(p: argparse.ArgumentParser, t_end_help: str = "") -> None:
                    help=f"final window for the metrics [s], 0 < window < t_end (default {DEFAULT_WINDOW:g}, "
                         f"or t_end/3 if --t-end <= {DEFAULT_WINDOW:g})")
     p.add_argument("--integrator", choices=("generated", "cvodes"), default="generated",
-                   help="generated: the model library's run routine (default); cvodes: the reference")
+                   help="generated: the model library's run routine; cvodes: the reference")
     p.add_argument("--method", choices=("adams", "bdf"), default="adams", help="CVODES method")
-    p.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance (default 1e-6)")
-    p.add_argument("--atol", type=float, default=1e-8, help="absolute tolerance (default 1e-8)")
+    p.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance (both integrators)")
+    p.add_argument("--atol", type=float, default=1e-8, help="absolute tolerance (both integrators)")
     p.add_argument("--stroke-atol", type=float, default=1e-6,
-                   help="generated integrator: absolute tolerance of eta [m], eta_dot [m/s] (default 1e-6)")
+                   help="generated integrator: absolute tolerance of eta [m] and eta_dot [m/s]")
     p.add_argument("--stable-amplitude", type=float, default=1e-3,
                    help="psi and delta amplitudes below this are 'stable' [rad]")
     p.add_argument("--dominance-ratio", type=float, default=1.0,

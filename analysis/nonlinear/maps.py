@@ -375,7 +375,10 @@ def _assemble(plan: MapPlan, done: dict[int, dict]):
     for c in MAP_COUNTERS:
         key = f"n_{c}"
         counts = np.array([done[i].get(key, 0) for i in order], dtype=np.int64).reshape(shape)
-        data[key] = (("V", "Fz"), counts, {"long_name": f"integrator {c.replace('_', ' ')} per run"})
+        data[key] = (("V", "Fz"), counts, {
+            "long_name": f"integrator {c.replace('_', ' ')} per run", "units": "1",
+            "comment": f"{c.replace('_', ' ')} of the run of this point as its integrator counted them "
+                       f"(deterministic, unlike times; 0 where the integrator does not count them)"})
     pset = dict(zip(plan.model.param_names, plan.p_base.tolist(), strict=True))
     pset.pop("V"), pset.pop("Fz")  # the coordinates
     attrs = common_attrs(plan.model.name, plan.model.hash, plan.model.family, pset, asdict(plan.sim),

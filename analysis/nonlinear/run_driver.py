@@ -174,7 +174,10 @@ def run(model, p: np.ndarray, x0: np.ndarray, s: DriverSettings, inputs=None) ->
 
 def schedule_arrays(model, inputs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(knot times [k], parameter indices [m], values [k, m]) of a time-varying input schedule,
-    checked: times finite and strictly increasing, names parameters of the model."""
+    checked: times finite and strictly increasing, names parameters of the model (an
+    ``InputSchedule`` checks its names itself, with its own error)."""
+    if hasattr(inputs, "indices_in"):
+        inputs.indices_in(model)
     t = np.ascontiguousarray(np.asarray(inputs.t, dtype=float).ravel())
     names = list(inputs.names)
     vals = np.ascontiguousarray(np.asarray(inputs.values, dtype=float).reshape(t.size, len(names)))

@@ -472,7 +472,7 @@ def simulate(model: CompiledModel, p, options: SimulationOptions | None = None,
     counters = dict.fromkeys(("steps", "f_evals", "rejected", "jac_evals"), 0)
     advance = _step_input_advance(model, p, opts, counters)
     if inputs is not None and opts.integrator == "generated":
-        p = np.asarray(inputs.params_at(model, p, 0.0), dtype=float).reshape(model.n_params)
+        p = _params_at_start(model, p, inputs)
     elif inputs is not None:
         from .inputs import ScheduleStepper
 
@@ -542,6 +542,16 @@ def _step_input_advance(model: CompiledModel, p: np.ndarray, opts: SimulationOpt
     return advance
 
 
+def _params_at_start(model: CompiledModel, p: np.ndarray, inputs) -> np.ndarray:
+    """``p`` with the scheduled parameters at t = 0 (duck-typed schedule: t, names, values)."""
+    from .run_driver import schedule_arrays
+
+    knots, idx, vals = schedule_arrays(model, inputs)
+    p = p.copy()
+    p[idx] = [np.interp(0.0, knots, vals[:, j]) for j in range(idx.size)]
+    return p
+
+
 def sample_times(opts: SimulationOptions) -> np.ndarray:
     """The output grid [s]: t = 0, ``monitor_rate`` (or ``sample_rate`` with record="full")
     before the window, ``sample_rate`` in it (the CVODES path's segment grids, joined)."""
@@ -585,7 +595,8 @@ def _simulate_generated(model: CompiledModel, p: np.ndarray, x0: np.ndarray, opt
     extrema = {names[i]: v for i, v in r.extrema.items()}
     return SimulationResult(model.name, list(names), list(model.output_names), r.t, r.x, r.y, r.status,
                             r.t_stop, opts.t_end - opts.window, message, p.copy(),
-                            list(model.param_names), opts, inputs=inputs, **_model_info(model),
+                            list(model.param_names), opts,
+                            inputs=inputs if hasattr(inputs, "at") else None, **_model_info(model),
                             integrator="generated",
                             counters=r.counters, extrema=extrema)
 
