@@ -346,8 +346,9 @@ def _build(friction: bool, airframe: bool = True) -> SymbolicModel:
         # T_CLM flips by 2 r_p (mu N + F_s) while the sliding speed r_p psi_dot crosses zero
         # within sqrt(eta_dot^2 + v_eps^2) (eq. 16 regularized), F_axial likewise with eta_dot
         # within sqrt(r_p^2 psi_dot^2 + v_eps^2); the run driver steps through these layers
-        switching = {"friction_slip": (p["r_p"] * u_psi, sp.sqrt(u_eta**2 + p["v_eps"] ** 2)),
-                     "friction_axial_slip": (u_eta, sp.sqrt((p["r_p"] * u_psi) ** 2 + p["v_eps"] ** 2))}
+        switching = {"friction_slip": (p["r_p"] * u_psi, sp.sqrt(u_eta**2 + p["v_eps"] ** 2))}
+        if airframe:  # F_axial is applied in the airframe-loaded models only
+            switching["friction_axial_slip"] = (u_eta, sp.sqrt((p["r_p"] * u_psi) ** 2 + p["v_eps"] ** 2))
     else:
         name = "nonlinear9" + suffix
         desc = f"9th-order NLG: torsion, lateral, longitudinal, stroke (Case 3), {how}"

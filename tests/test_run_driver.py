@@ -206,15 +206,16 @@ def test_decay_rates_at_stable_points_match_cvodes(compiled, name, V, Fz):
 
 # --- switching layers ---------------------------------------------------------------------
 def test_layer_handling_at_the_sharp_reversal_point(compiled):
-    """V = 72.9 m/s, Fz = 200 kN: eta_dot ~ 1e-4 m/s at the reversal, the Coulomb torque flips
+    """V = 72.9 m/s, Fz = 200 kN on the contact-load formulation from its static equilibrium
+    (where this point was found): eta_dot ~ 1e-4 m/s at the reversal, the Coulomb torque flips
     within ~20 us. At rtol 1e-5 stepping through the layer reaches the reference amplitudes
     within 1e-4; plain step control does not."""
-    m = compiled("coulomb9")
+    m = compiled("coulomb9_contact")
     p = m.param_vector(V=72.9, Fz=2e5)
-    ref = simulate(m, p, SimulationOptions(**TIGHT_DRIVER)).metrics()
+    ref = simulate(m, p, SimulationOptions(start="static", **TIGHT_DRIVER)).metrics()
 
     def error(layers):
-        r = simulate(m, p, SimulationOptions(reltol=1e-5, abstol=1e-7, layers=layers))
+        r = simulate(m, p, SimulationOptions(start="static", reltol=1e-5, abstol=1e-7, layers=layers))
         assert r.counters["layer_crossings"] > (900 if layers else -1)
         met = r.metrics()
         return max(abs(met.psi_amp / ref.psi_amp - 1), abs(met.delta_amp / ref.delta_amp - 1))
@@ -230,7 +231,8 @@ def test_a_model_without_switching_outputs(compiled):
     off = simulate(m, p, SimulationOptions(t_end=3.0, window=1.0, layers=False))
     assert on.counters["layer_crossings"] == on.counters["sw_evals"] == 0
     np.testing.assert_array_equal(on.x, off.x)
-    assert compiled("coulomb9").entry.switching_names == ["friction_slip"]
+    assert compiled("coulomb9").entry.switching_names == ["friction_slip", "friction_axial_slip"]
+    assert compiled("coulomb9_contact").entry.switching_names == ["friction_slip"]
 
 
 # --- inputs, threads -----------------------------------------------------------------------

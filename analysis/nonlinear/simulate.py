@@ -472,6 +472,10 @@ def simulate(model: CompiledModel, p, options: SimulationOptions | None = None,
     counters = dict.fromkeys(("steps", "f_evals", "rejected", "jac_evals"), 0)
     advance = _step_input_advance(model, p, opts, counters)
     if inputs is not None and opts.integrator == "generated":
+        if hasattr(inputs, "column"):  # an InputSchedule: its rules for the parameters it implies
+            from .inputs import fixed_airframe_mass
+
+            p = fixed_airframe_mass(model, p, inputs)
         p = _params_at_start(model, p, inputs)
     elif inputs is not None:
         from .inputs import ScheduleStepper
