@@ -153,3 +153,16 @@ def test_bautin_fold_curve_emanates_from_the_gh_point(normal_forms, tmp_path):
     assert np.allclose(back.first_values, fc.first_values) and back.status == fc.status
     back.plot(tmp_path / "fold.png")
     assert (tmp_path / "fold.png").stat().st_size > 0
+
+
+def test_hopf_pair_of_the_airframe_loaded_gear_is_the_shimmy_pair(compiled):
+    """The undamped axial/heave pairs of the 11-state gear sit closer to the axis than the
+    shimmy pair near its Hopf point; the default start must still refine the lateral onset
+    (V = 50 m/s: 85.20 kN, docs/bifurcation.md), not stall on an undamped mode."""
+    from nlgshimmy.analysis.bifurcation.cycles import nearest_hopf
+
+    m = compiled("coulomb9")
+    for fz in (8.3e4, 8.52e4, 8.7e4):  # below, at and above the onset
+        hopf = nearest_hopf(m, m.param_vector(V=50.0, Fz=fz), "Fz")
+        assert hopf.mode == "lateral"
+        assert hopf.value("Fz") == pytest.approx(85200.86, rel=1e-5)

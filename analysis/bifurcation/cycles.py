@@ -190,18 +190,30 @@ class CycleProblem:
 #: pairs with |Re| < UNDAMPED |Im| are undamped modes, never taken as the Hopf pair (the axial
 #: mode of the 9th-order models: its quadratic orifice damper has no linear damping)
 UNDAMPED = 1e-6
+#: mode labels of the shimmy pairs (a Hopf pair is taken among these where a model has them)
+SHIMMY_MODES = ("torsional", "lateral")
 
 
 def hopf_eigenpair(model, p: np.ndarray, x_eq: np.ndarray | None = None):
-    """(omega [rad/s], q [n]) of the pair closest to the imaginary axis at p (undamped
-    pairs, |Re| < ``UNDAMPED`` |Im|, only if there is no other)."""
+    """(omega [rad/s], q [n]) of the pair closest to the imaginary axis at p among the shimmy
+    pairs (torsional or lateral by :func:`..linear.eigen.mode_label`); models without those
+    labels: among all pairs, undamped ones (|Re| < ``UNDAMPED`` |Im|) only if there is no
+    other. (The axial and heave modes of the 9th-order gears have no linear damping and sit
+    closer to the axis than the shimmy pair near its Hopf point.)"""
+    from ..linear.eigen import mode_inertias, mode_label
     from ..linear.equilibrium import solve_equilibrium
 
     x_eq = solve_equilibrium(model, p) if x_eq is None else x_eq
     lam, vec = np.linalg.eig(model.jac_x(x_eq, p))
     osc = np.flatnonzero(lam.imag > 1e-9)
+    inertias = mode_inertias(model, p)
+    shimmy = [k for k in osc if mode_label(vec[:, k], model.state_names, inertias)
+              in SHIMMY_MODES]
     damped = osc[np.abs(lam.real[osc]) >= UNDAMPED * np.abs(lam.imag[osc])]
-    osc = damped if damped.size else osc  # exactly at a Hopf point only undamped pairs remain
+    if shimmy:
+        osc = np.array(shimmy)
+    else:
+        osc = damped if damped.size else osc  # exactly at a Hopf point only undamped pairs remain
     if osc.size == 0:
         raise CycleError("no oscillatory eigenvalue pair at these parameters")
     k = osc[np.argmin(np.abs(lam.real[osc]))]
