@@ -16,24 +16,15 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import sys  # noqa: E402
-import time  # noqa: E402
 
 import numpy as np  # noqa: E402
+from timing import best_of  # noqa: E402  (bench/timing.py)
 
 import nlgshimmy  # noqa: E402
 from nlgshimmy.analysis.linear.boundary import FZ_MAX, make_slices, stability_boundary  # noqa: E402
 
 RTOL = 1e-6
 N_V = 200
-
-
-def best_of(fun, repeat: int = 3):
-    times, out = [], None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fun()
-        times.append(time.perf_counter() - t0)
-    return min(times), out
 
 
 def dense_grid(model, V, n):

@@ -16,24 +16,15 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import sys  # noqa: E402
-import time  # noqa: E402
 
 import numpy as np  # noqa: E402
+from timing import best_of  # noqa: E402  (bench/timing.py)
 
 import nlgshimmy  # noqa: E402
 from nlgshimmy.analysis.bifurcation.hopf_result import hopf_analysis  # noqa: E402
 from nlgshimmy.analysis.linear.boundary import stability_boundary  # noqa: E402
 
 SEEDS = np.linspace(1.0, 100.0, 12)  # velocities whose boundary crossings seed the curves
-
-
-def best_of(fun, repeat: int = 3):
-    times, out = [], None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fun()
-        times.append(time.perf_counter() - t0)
-    return min(times), out
 
 
 def bench(name: str) -> None:
