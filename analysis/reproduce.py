@@ -40,16 +40,17 @@ SUBCASES = {
 DEFAULT_BASE = "seed-table1"
 #: models every run of ``reproduce`` loads (built first, with messages, if stale)
 MODELS = ("linear5", "nonlinear5", "nonlinear9", "coulomb9")
-#: rough relative cost of one map point per model (nonlinear5 = 1; from ``reproduce --quick`` on
-#: 2 workers); only the overall time estimate uses it
-POINT_COST = {"nonlinear5": 1.0, "nonlinear9": 1.7, "coulomb9": 3.5}
+#: rough relative cost of one map point per model (nonlinear5 = 1, about 6 ms of wall time per
+#: point with the generated run routine on 2 workers; from a quiet ``reproduce --quick`` on the
+#: 2-core development machine); only the overall time estimate uses these numbers
+POINT_COST = {"nonlinear5": 1.0, "nonlinear9": 2.0, "coulomb9": 3.0}
 #: rough cost of starting a map's worker pool, in the same unit
-MAP_COST = 20.0
-#: rough cost of other work in the same unit: building a model's library, one time history
-#: (recorded in full, in this process), the linear charts (quick, full)
-BUILD_COST = {"linear5": 25.0, "nonlinear5": 35.0, "nonlinear9": 120.0, "coulomb9": 190.0}
-HISTORY_COST = 3.0
-CHARTS_COST = (60.0, 600.0)
+MAP_COST = 80.0
+#: rough cost of other work in the same unit: building a model's library (1.3 s, 1.9 s, 20 s,
+#: 33 s), one time history (recorded in full, in this process), the linear charts (quick, full)
+BUILD_COST = {"linear5": 200.0, "nonlinear5": 300.0, "nonlinear9": 3300.0, "coulomb9": 5500.0}
+HISTORY_COST = 50.0
+CHARTS_COST = (330.0, 3300.0)
 
 
 def case_parameters(case: str, base=None):

@@ -283,7 +283,8 @@ def _ensure_symbolic(sym, fp: str, derive_s: float, force: bool, root: Path) -> 
             entry.action = "up-to-date"
             return entry
         log.info("%s: equations changed or library missing; generating C with CasADi and compiling "
-                 "it with gcc (seconds for 5th-order models, up to ~10 s for the 9th-order ones) ...",
+                 "it with gcc (seconds for 5th-order models, 20-40 s for the airframe-loaded "
+                 "9th-order ones) ...",
                  sym.name)
         entry = _build(sym, h, fp, root, derive_s)
     except OSError as exc:  # a read-only folder, a file where the folder should be, a full disk
