@@ -216,7 +216,7 @@ def register(sub) -> None:
                         "(leading minus: --objective=-k) "
                         "(default: sum of the varied parameters relative to their start values)")
     p.add_argument("--exclude-modes", default=None, metavar="MODE,...",
-                   help="modes left out of the margin (default: axial if the model has a stroke; "
+                   help="modes left out of the margin (default: axial and heave where the model has them; "
                         "'none' for none)")
     p.add_argument("--robust", default=None, metavar="NAME:LO:HI|NAME:normal:MEAN:SD,...",
                    help="uncertain parameters: report the worst case of the margin")

@@ -327,12 +327,13 @@ def test_nonlinear_check_sees_shimmy_the_linear5_design_leaves(compiled, linear5
 
 def test_nonlinear9_design_excludes_the_undamped_axial_mode(compiled):
     """The 9th-order linearization (static stroke moves with the parameters): two modes active,
-    the axial mode (Re ~ -1e-7 1/s, undamped orifice) left out by default."""
+    the axial mode (Re ~ -1e-7 1/s, undamped orifice) and the heave of the airframe-loaded gear
+    (undamped tyre and gas springs) left out by default."""
     m = compiled("nonlinear9")
     prob = DesignProblem(m, m.param_vector(), [DesignVariable("c_psi", 0.0, 2e4),
                                                DesignVariable("c_delta", 0.0, 2e4)],
                          Envelope.box((15.0, 30.0), (5e4, 1e5)), Margin("abscissa", 0.05))
-    assert prob.exclude_modes == ("axial",)
+    assert prob.exclude_modes == ("axial", "heave")
     res = solve_design(prob, SolveOptions(n_v=8, n_fz=11), boundaries=False)
     assert res.status == "optimal"
     assert {w["mode"] for w in res.worst_points if abs(w["q"]) < 1e-6} == {"torsional", "lateral"}
@@ -341,3 +342,19 @@ def test_nonlinear9_design_excludes_the_undamped_axial_mode(compiled):
     with_axial = DesignProblem(m, m.param_vector(), prob.variables, prob.envelope, prob.margin,
                                exclude_modes=())
     assert dense_check(with_axial, with_axial.params(np.array(list(res.design.values()))), 4, 3)[0] > 0.04
+
+
+def test_airframe_loaded_design_names_the_heave_and_refuses_an_unloaded_envelope(compiled):
+    """The 2 Hz heave of P_T is labelled 'heave' (not 'longitudinal', which it was before the
+    label knew zeta, and so entered the margin: every design was infeasible); an envelope
+    reaching Fz = 0 (unloaded tyre, heave undetermined) is refused with the reason."""
+    from nlgshimmy.analysis.linear.eigen import modal_analysis
+
+    m = compiled("nonlinear9")
+    modes = modal_analysis(m, m.param_vector(V=40.0, Fz=1e5))
+    freq = [f for f, label in zip(modes.frequencies_hz, modes.labels, strict=True)
+            if label == "heave"]
+    assert freq and all(1.0 < f < 5.0 for f in freq)
+    with pytest.raises(ParameterError, match="Fz min = 0 N.*airframe"):
+        DesignProblem(m, m.param_vector(), [DesignVariable("c_psi", 0.0, 2e4)],
+                      Envelope.box((15.0, 30.0), (0.0, 1e5)), Margin("abscissa", 0.05))

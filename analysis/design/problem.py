@@ -11,7 +11,8 @@ units. Modelling choices (docs/design.md):
   :mod:`..linear.eigen`) are left out of the margin. Default: the axial mode of a model with
   a stroke state eta, which the linearization leaves undamped (the quadratic orifice damping
   has zero slope at zero stroke rate, docs/linear_analysis.md): no design parameter can give
-  it a margin, and shimmy is not an axial motion.
+  it a margin, and shimmy is not an axial motion; likewise the heave of the airframe-loaded
+  gear (state zeta, on the undamped tyre spring and gas spring).
 * Models whose linearization is not a stability statement (``coulomb9``: the stuck
   pre-sliding state) are refused.
 """
@@ -273,11 +274,18 @@ class DesignProblem:
             if n not in model.param_names:
                 raise ParameterError(f"fixed parameter {n!r} is not a parameter of {model.name}")
         if self.exclude_modes is None:
-            self.exclude_modes = ("axial",) if "eta" in model.state_names else ()
+            self.exclude_modes = tuple(mode for q, mode in (("eta", "axial"), ("zeta", "heave"))
+                                       if q in model.state_names)
         for v in (self.envelope.v_lo, self.envelope.v_hi):
             specs["V"].check(v)
         for f in (self.envelope.fz_lo, self.envelope.fz_hi):
             specs["Fz"].check(f)
+        if "zeta" in model.state_names and not self.envelope.fz_lo > 0:
+            raise ParameterError(
+                f"envelope Fz min = {self.envelope.fz_lo:g} N: {model.name} is loaded by Fz from the "
+                "airframe, and at Fz = 0 the unloaded tyre leaves the heave of P_T undetermined (no "
+                "isolated equilibrium, no linearization); start the envelope above 0, e.g. at 1 kN "
+                "(Fzlo:Fzhi = 1e3:...)")
 
     # --- vectors -------------------------------------------------------------------
     def index(self, name: str) -> int:

@@ -4,7 +4,8 @@ Eigenvalues lambda [1/s] of J = f_x(x*, p), sorted by decreasing real part (inde
 critical one). Damping ratio zeta = -Re(lambda) / |lambda| (-1/+1 for a real eigenvalue
 growing/decaying), frequency |Im(lambda)| / 2 pi [Hz]. A mode is named after the degree of
 freedom holding the largest share of its modal kinetic energy I_q |v_q_dot|^2 / 2, over the
-DoFs in ``MODE_STATES`` (psi: torsional with Iz, delta: lateral with Ix, ...); where a rate
+DoFs in ``MODE_STATES`` (psi: torsional with Iz, delta: lateral with Ix, ..., zeta: heave of
+the airframe attachment with m_a + m_u); where a rate
 state or its inertia parameter is missing, the coordinate component |v_q| itself is compared
 (Somieski's model: psi only). A model with none of these states gets "mode".
 Left eigenvectors are the rows of V^-1, normalized so that u_i^T v_i = 1.
@@ -20,10 +21,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ...model.parameters import STANDARD_GRAVITY
+
 #: DoF coordinate -> (mode name, inertia parameter of its kinetic energy)
 MODE_STATES: dict[str, tuple[str, str]] = {
     "psi": ("torsional", "Iz"), "delta": ("lateral", "Ix"), "beta": ("longitudinal", "Iy"),
-    "eta": ("axial", "m_u"),
+    "eta": ("axial", "m_u"), "zeta": ("heave", "airframe_mass"),
 }
 
 
@@ -70,6 +73,10 @@ def mode_inertias(model, p: Sequence[float]) -> dict[str, float]:
     for q, (_, inertia) in MODE_STATES.items():
         if q in model.state_names and f"{q}_dot" in model.state_names and inertia in model.param_names:
             out[q] = float(p[model.param_names.index(inertia)])
+    if "zeta" in out:  # the heave of P_T carries m_a = airframe_mass + ratio Fz / g plus m_u
+        value = dict(zip(model.param_names, p, strict=True))
+        out["zeta"] += (value.get("airframe_mass_ratio", 0.0) * value.get("Fz", 0.0) / STANDARD_GRAVITY
+                        + value.get("m_u", 0.0))
     return out
 
 
