@@ -17,7 +17,7 @@ from nlgshimmy.analysis.nonlinear.metrics import (
     half_peak_to_peak,
     response_metrics,
 )
-from nlgshimmy.analysis.nonlinear.simulate import SimulationResult
+from nlgshimmy.analysis.nonlinear.history import SimulationResult
 
 T = np.arange(0.0, 5.0, 1e-3)
 

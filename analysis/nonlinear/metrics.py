@@ -201,7 +201,7 @@ def _nan_metrics(status: str, options: MetricOptions) -> ResponseMetrics:
 
 
 def response_metrics(result, options: MetricOptions | None = None) -> ResponseMetrics:
-    """Metrics of a :class:`~nlgshimmy.analysis.nonlinear.simulate.SimulationResult` over its window."""
+    """Metrics of a :class:`~nlgshimmy.analysis.nonlinear.history.SimulationResult` over its window."""
     o = options or MetricOptions()
     if result.status != "ok":
         return _nan_metrics(result.status, o)
