@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from nlgshimmy.analysis.nonlinear.history import SimulationResult
 from nlgshimmy.analysis.nonlinear.metrics import (
     CLASSES,
     NO_SHIMMY,
@@ -17,7 +18,6 @@ from nlgshimmy.analysis.nonlinear.metrics import (
     half_peak_to_peak,
     response_metrics,
 )
-from nlgshimmy.analysis.nonlinear.history import SimulationResult
 
 T = np.arange(0.0, 5.0, 1e-3)
 
