@@ -187,39 +187,6 @@ class CycleProblem:
 
 
 # --- starting a branch -------------------------------------------------------------------
-#: pairs with |Re| < UNDAMPED |Im| are undamped modes, never taken as the Hopf pair (the axial
-#: mode of the 9th-order models: its quadratic orifice damper has no linear damping)
-UNDAMPED = 1e-6
-#: mode labels of the shimmy pairs (a Hopf pair is taken among these where a model has them)
-SHIMMY_MODES = ("torsional", "lateral")
-
-
-def hopf_eigenpair(model, p: np.ndarray, x_eq: np.ndarray | None = None):
-    """(omega [rad/s], q [n]) of the pair closest to the imaginary axis at p among the shimmy
-    pairs (torsional or lateral by :func:`..linear.eigen.mode_label`); models without those
-    labels: among all pairs, undamped ones (|Re| < ``UNDAMPED`` |Im|) only if there is no
-    other. (The axial and heave modes of the 9th-order gears have no linear damping and sit
-    closer to the axis than the shimmy pair near its Hopf point.)"""
-    from ..linear.eigen import mode_inertias, mode_label
-    from ..linear.equilibrium import solve_equilibrium
-
-    x_eq = solve_equilibrium(model, p) if x_eq is None else x_eq
-    lam, vec = np.linalg.eig(model.jac_x(x_eq, p))
-    osc = np.flatnonzero(lam.imag > 1e-9)
-    inertias = mode_inertias(model, p)
-    shimmy = [k for k in osc if mode_label(vec[:, k], model.state_names, inertias)
-              in SHIMMY_MODES]
-    damped = osc[np.abs(lam.real[osc]) >= UNDAMPED * np.abs(lam.imag[osc])]
-    if shimmy:
-        osc = np.array(shimmy)
-    else:
-        osc = damped if damped.size else osc  # exactly at a Hopf point only undamped pairs remain
-    if osc.size == 0:
-        raise CycleError("no oscillatory eigenvalue pair at these parameters")
-    k = osc[np.argmin(np.abs(lam.real[osc]))]
-    return float(lam[k].imag), vec[:, k]
-
-
 def start_at_hopf(problem: CycleProblem, hopf, amplitude: float | None = None) -> np.ndarray:
     """A corrected small cycle (u) next to a Hopf point (:class:`.hopf.HopfPoint`).
 
@@ -639,7 +606,7 @@ def cycle_branch(model, p, free: str, start: str = "simulation", hopf_value: flo
 
     ``start="simulation"``: from the settled run at p (``t_end`` [s]); ``start="hopf"``: from
     the Hopf point refined from ``free`` = ``hopf_value`` (default p[free]) and the pair of
-    frequency ``hopf_omega`` [rad/s] (default: see :func:`hopf_eigenpair`); continued in
+    frequency ``hopf_omega`` [rad/s] (default: see :func:`.hopf.default_pair`); continued in
     ``direction`` (simulation start) within [lower, upper].
     """
     problem = CycleProblem(model, p, free, settings)
@@ -706,13 +673,12 @@ def _with(p: np.ndarray, i: int, value: float) -> np.ndarray:
 
 def nearest_hopf(model, p: np.ndarray, free: str, omega: float | None = None):
     """The Hopf point of ``free`` next to p (:func:`.hopf.refine_hopf`: Newton on the
-    extended system from the pair with frequency nearest ``omega`` [rad/s], default the
-    damped pair nearest to the imaginary axis at p)."""
+    extended system from the pair with frequency nearest ``omega`` [rad/s], default
+    :func:`.hopf.default_pair`, the shimmy pair nearest to the imaginary axis at p)."""
     from .hopf import HopfError, refine_hopf
 
     try:
-        omega = hopf_eigenpair(model, p)[0] if omega is None else omega
-        return refine_hopf(model, p, free, eigenvalue=complex(0.0, omega))
+        return refine_hopf(model, p, free, eigenvalue=None if omega is None else complex(0.0, omega))
     except (HopfError, np.linalg.LinAlgError, RuntimeError) as exc:
         raise CycleError(f"no Hopf point of {free} near {free} = "
                          f"{p[model.param_names.index(free)]:.6g}: {exc}") from None

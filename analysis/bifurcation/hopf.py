@@ -214,10 +214,34 @@ class HopfSystem:
         self.row_scale = np.maximum(np.linalg.norm(Jfull, axis=1), 1e-300)
 
 
+#: pairs with |Re| < UNDAMPED |Im| are undamped modes, never taken as the default Hopf pair
+#: while another exists (the axial and heave modes of the 9th-order gears: quadratic orifice
+#: and undamped springs give them no linear damping)
+UNDAMPED = 1e-6
+#: mode labels of the shimmy pairs (the default Hopf pair is taken among these where a model
+#: has them)
+SHIMMY_MODES = ("torsional", "lateral")
+
+
+def default_pair(model, p: Sequence[float], lam: np.ndarray, V: np.ndarray,
+                 upper: np.ndarray) -> int:
+    """Index of the default Hopf pair among ``upper`` (Im > 0): the shimmy pair (torsional or
+    lateral by :func:`..linear.eigen.mode_label`) closest to the imaginary axis; for models
+    without those labels, the pair closest to the axis, undamped ones (|Re| < ``UNDAMPED``
+    |Im|) only if there is no other. (Near a Hopf point the undamped axial and heave pairs of
+    the 9th-order gears sit closer to the axis than the shimmy pair.)"""
+    inertias = mode_inertias(model, p)
+    shimmy = np.array([k for k in upper
+                       if mode_label(V[:, k], model.state_names, inertias) in SHIMMY_MODES], dtype=int)
+    damped = upper[np.abs(lam.real[upper]) >= UNDAMPED * np.abs(lam.imag[upper])]
+    cand = shimmy if shimmy.size else (damped if damped.size else upper)
+    return int(cand[np.argmin(np.abs(lam.real[cand]))])
+
+
 def start_guess(model, p: Sequence[float], x: np.ndarray | None = None,
                 eigenvalue: complex | None = None) -> tuple[np.ndarray, complex, np.ndarray]:
-    """(x*, lambda, v): equilibrium and the eigenpair nearest ``eigenvalue`` (default: the
-    complex pair with the largest real part), v normalized to unit norm, Im(lambda) > 0."""
+    """(x*, lambda, v): equilibrium and the eigenpair nearest ``eigenvalue`` (default:
+    :func:`default_pair`), v normalized to unit norm, Im(lambda) > 0."""
     p = np.asarray(p, dtype=float)
     x = solve_equilibrium(model, p) if x is None else np.asarray(x, dtype=float)
     lam, V, _ = sorted_eig(model.jac_x(x, p))
@@ -225,7 +249,7 @@ def start_guess(model, p: Sequence[float], x: np.ndarray | None = None,
     if upper.size == 0:
         raise HopfError(f"{model.name}: no complex eigenvalue pair at this point: no Hopf point")
     if eigenvalue is None:
-        k = upper[0]
+        k = default_pair(model, p, lam, V, upper)
     else:
         target = complex(eigenvalue.real, abs(eigenvalue.imag))
         k = upper[np.argmin(np.abs(lam[upper] - target))]
@@ -251,9 +275,8 @@ def refine_hopf(model, p: Sequence[float], free: str, x: np.ndarray | None = Non
     """Newton on the extended system for the Hopf point near ``p``, solving for ``free``.
 
     The start is the equilibrium at ``p`` and its eigenpair nearest ``eigenvalue`` (default:
-    the complex pair of largest real part), e.g. a crossing found by ``boundary``. Give
-    ``eigenvalue`` for models with a neutral pair (the 9th-order axial mode, Re ~ -1e-7
-    1/s at every load), which the default would pick. ``tol`` bounds the row-scaled
+    :func:`default_pair`, the shimmy pair nearest the axis), e.g. a crossing found by
+    ``boundary``. ``tol`` bounds the row-scaled
     residual (Newton is damped: the start may be far). Raises :class:`HopfError` when
     Newton does not converge or the frequency collapses to 0.
     """
