@@ -18,8 +18,9 @@ import xarray as xr
 
 from nlgshimmy.analysis.nonlinear import maps, sweep_backends
 from nlgshimmy.analysis.nonlinear.folder_lock import FolderBusy, FolderLock
+from nlgshimmy.analysis.nonlinear.history import STATUSES
 from nlgshimmy.analysis.nonlinear.maps import MapError, plan_map, run_map
-from nlgshimmy.analysis.nonlinear.simulate import STATUSES, SimulationOptions
+from nlgshimmy.analysis.nonlinear.simulate import SimulationOptions
 from nlgshimmy.cli import main
 
 SHORT = SimulationOptions(t_end=4.0, window=1.0)

@@ -14,6 +14,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+#: statuses of a run (also the generated run routine's status codes, in this order)
+STATUSES = ("ok", "diverged", "failed", "state-limit")
+
 if TYPE_CHECKING:  # the options class lives with the integrators (no import cycle)
     from .simulate import SimulationOptions
 

@@ -27,9 +27,10 @@ import numpy as np
 
 from ..compiled import CompiledModel
 from .file_attrs import common_attrs, flat_attrs, options_from_attrs
+from .history import STATUSES
 from .metrics import CLASSES, METRIC_DESCRIPTIONS, METRIC_NAMES, METRIC_UNITS, NO_SHIMMY, MetricOptions
 from .run_driver import COUNTER_NAMES
-from .simulate import STATUSES, SimulationOptions, simulate
+from .simulate import SimulationOptions, simulate
 from .sweep_backends import ChunkFailure, make_backend
 
 MAP_FILE = "map.nc"

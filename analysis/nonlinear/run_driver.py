@@ -18,12 +18,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .history import STATUSES  # C status code i is STATUSES[i]
+
 _D = ctypes.POINTER(ctypes.c_double)
 _I = ctypes.POINTER(ctypes.c_int)
 _L = ctypes.POINTER(ctypes.c_long)
 
-#: C status codes -> the statuses of :mod:`.simulate`
-STATUS_CODES = ("ok", "diverged", "failed", "state-limit")
 STIFF_MODES = {"explicit": 0, "auto": 1, "implicit": 2}
 #: counters returned with every run, in this order
 COUNTER_NAMES = ("steps", "f_evals", "rejected", "layer_crossings", "jac_evals", "stiff_steps",
@@ -168,7 +168,7 @@ def run(model, p: np.ndarray, x0: np.ndarray, s: DriverSettings, inputs=None) ->
     counters = {name: int(getattr(r, name)) for name in COUNTER_NAMES}
     del keep
     return DriverResult(ts[:done].copy(), xs[:done].T.copy(), ys[:done, :ny].T.copy(),
-                        STATUS_CODES[r.status], int(r.reason), int(r.which), float(r.value),
+                        STATUSES[r.status], int(r.reason), int(r.which), float(r.value),
                         float(r.t_stop), counters, extrema)
 
 

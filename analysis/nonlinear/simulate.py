@@ -28,7 +28,6 @@ import numpy as np
 from ..compiled import CompiledModel
 from .history import SimulationResult
 
-STATUSES = ("ok", "diverged", "failed", "state-limit")
 #: initial states of :func:`initial_state` (SimulationOptions.start)
 START_MODES = ("paper", "static")
 INTEGRATORS = ("generated", "cvodes")
