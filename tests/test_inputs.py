@@ -176,3 +176,14 @@ def test_schedule_of_a_parameter_the_model_lacks_is_refused(compiled):
     s = InputSchedule.constant(("V", "mu"), (40.0, 0.1), 1.0)  # mu: coulomb9 only
     with pytest.raises(InputError, match=r"\['mu'\] are not parameters of nonlinear5"):
         simulate(m, m.param_vector(), SimulationOptions(t_end=1.0, window=0.5), inputs=s)
+
+
+@pytest.mark.parametrize("integrator", ["generated", "cvodes"])
+def test_schedule_values_outside_their_range_are_refused_by_both_integrators(compiled, integrator):
+    """A programmatic schedule with V = 0 (tread damping c_lambda / V needs V > 0) is refused
+    naming the knot, whichever integrator runs it."""
+    m = compiled("nonlinear5")
+    s = InputSchedule(np.array([0.0, 1.0]), ("V", "Fz"), np.array([[40.0, 5e4], [0.0, 5e4]]))
+    with pytest.raises(InputError, match=r"knot 1 .*column V"):
+        simulate(m, m.param_vector(), SimulationOptions(t_end=1.0, window=0.5,
+                                                        integrator=integrator), inputs=s)

@@ -322,6 +322,18 @@ def fixed_airframe_mass(model, p: np.ndarray, inputs: InputSchedule) -> np.ndarr
     return out
 
 
+def schedule_params(model, p: np.ndarray, inputs) -> np.ndarray:
+    """``p`` [np] ready for a run under ``inputs``, for either integrator: an
+    :class:`InputSchedule` has its names checked against the model and its values against
+    their valid ranges, and the airframe mass frozen (:func:`fixed_airframe_mass`). A
+    duck-typed schedule (``t``, ``names``, ``values`` only) is taken as it is."""
+    if not isinstance(inputs, InputSchedule):
+        return p
+    inputs.indices_in(model)
+    inputs.check_ranges(_specs(model.family))
+    return fixed_airframe_mass(model, p, inputs)
+
+
 class ScheduleStepper:
     """Advances a compiled model over [start, start + duration] under an input schedule.
 
@@ -332,9 +344,7 @@ class ScheduleStepper:
 
     def __init__(self, model, p: Sequence[float], inputs: InputSchedule, opts):
         self.model, self.inputs, self.opts = model, inputs, opts
-        inputs.indices_in(model)
-        inputs.check_ranges(_specs(model.family))
-        self.p = fixed_airframe_mass(model, np.asarray(p, dtype=float), inputs)
+        self.p = schedule_params(model, np.asarray(p, dtype=float), inputs)
 
     def params(self, t: float | np.ndarray) -> np.ndarray:
         return self.inputs.params_at(self.model, self.p, t)

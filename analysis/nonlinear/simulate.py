@@ -335,11 +335,9 @@ def simulate(model: CompiledModel, p, options: SimulationOptions | None = None,
     counters = dict.fromkeys(("steps", "f_evals", "rejected", "jac_evals"), 0)
     advance = _step_input_advance(model, p, opts, counters)
     if inputs is not None and opts.integrator == "generated":
-        if hasattr(inputs, "column"):  # an InputSchedule: its rules for the parameters it implies
-            from .inputs import fixed_airframe_mass
+        from .inputs import schedule_params
 
-            p = fixed_airframe_mass(model, p, inputs)
-        p = _params_at_start(model, p, inputs)
+        p = _params_at_start(model, schedule_params(model, p, inputs), inputs)
     elif inputs is not None:
         from .inputs import ScheduleStepper
 
