@@ -34,8 +34,11 @@ from pathlib import Path
 PACKAGE_DIR = Path(__file__).resolve().parent.parent
 ENV_DIR = "NLGSHIMMY_GENERATED_DIR"
 #: -Bsymbolic: the run driver's calls of f, f_x, out, sw bind to this library's own
-#: functions even if another loaded library exports the same names
-CFLAGS = ("-O2", "-fPIC", "-shared", "-Wl,-Bsymbolic")
+#: functions even if another loaded library exports the same names.
+#: -fno-semantic-interposition: the same promise to the compiler, so that it may inline
+#: CasADi's small helpers (casadi_sq, casadi_fabs: exported, so under -fPIC alone each was a
+#: call); the right-hand side ran 12 % faster (182 -> 160 ns per f_q call, coulomb9)
+CFLAGS = ("-O2", "-fPIC", "-fno-semantic-interposition", "-shared", "-Wl,-Bsymbolic")
 #: the whole-run integrator (C, model-agnostic) compiled into every model library
 RUN_DRIVER = Path(__file__).resolve().parent / "run_driver.c"
 MANIFEST = "manifest.json"

@@ -9,9 +9,9 @@
  *
  * Integrators: Dormand-Prince 5(4) with PI step control, per-state absolute tolerances
  * and Hairer's 4th-order dense output (default), and a linearly implicit Rosenbrock
- * 2(3) pair (Shampine & Reichelt's ode23s, L-stable, with the generated f_x) for stiff
- * stretches; stiff_mode 1 switches between them on Hairer's stiffness test and on the
- * step sizes reached (docs/simulation.md).
+ * 4(3) pair (Hairer & Wanner's L-stable ROS4, with the generated f_x; cubic Hermite dense
+ * output) for stiff stretches; stiff_mode 1 switches between them on Hairer's stiffness
+ * test and on the step sizes reached (docs/simulation.md).
  *
  * Re-entrant and thread-safe: all work memory is allocated per call, there is no static
  * mutable state, and the generated functions are called with their own work arrays.
@@ -190,35 +190,26 @@ static double err_norm(const nlg_run_t *r, const double *e, const double *y0, co
 
 /* --- dense output: Dormand-Prince coefficients r1..r5 or Rosenbrock (y, k1, k2, h) --- */
 typedef struct {
-  int kind;                    /* 0: Dormand-Prince, 1: Rosenbrock ode23s */
+  int kind;                    /* 0: Dormand-Prince, 1: Rosenbrock (for the counters) */
   double t, h;
   double *c;                   /* [5 n] */
 } dense_t;
 
-static const double ROS_D = 0.29289321881345248; /* 1 / (2 + sqrt 2) */
-
+/* Dormand-Prince: Hairer's coefficients r1..r5; a Rosenbrock step stores r5 = 0, which is
+ * the cubic Hermite interpolant of (y0, h f0, y1, h f1) */
 static double dense_at(const dense_t *d, int n, int i, double th) {
   const double *c = d->c;
-  if (d->kind == 0) {
-    double t1 = 1.0 - th;
-    return c[i] + th * (c[n + i] + t1 * (c[2 * n + i] + th * (c[3 * n + i] + t1 * c[4 * n + i])));
-  }
-  /* ode23s: y + h [s(1-s)/(1-2d) k1 + s(s-2d)/(1-2d) k2] */
-  return c[i] + d->h * (th * (1 - th) / (1 - 2 * ROS_D) * c[n + i]
-                        + th * (th - 2 * ROS_D) / (1 - 2 * ROS_D) * c[2 * n + i]);
+  double t1 = 1.0 - th;
+  return c[i] + th * (c[n + i] + t1 * (c[2 * n + i] + th * (c[3 * n + i] + t1 * c[4 * n + i])));
 }
 
 /* d/dtheta of the dense output */
 static double dense_slope(const dense_t *d, int n, int i, double th) {
   const double *c = d->c;
-  if (d->kind == 0) {
-    double r2 = c[n + i], r3 = c[2 * n + i], r4 = c[3 * n + i], r5 = c[4 * n + i];
-    double q = r3 + th * (r4 + (1 - th) * r5);
-    double qd = r4 + r5 - 2 * th * r5;
-    return r2 + (1 - 2 * th) * q + th * (1 - th) * qd;
-  }
-  return d->h * ((1 - 2 * th) / (1 - 2 * ROS_D) * c[n + i]
-                 + (2 * th - 2 * ROS_D) / (1 - 2 * ROS_D) * c[2 * n + i]);
+  double r2 = c[n + i], r3 = c[2 * n + i], r4 = c[3 * n + i], r5 = c[4 * n + i];
+  double q = r3 + th * (r4 + (1 - th) * r5);
+  double qd = r4 + r5 - 2 * th * r5;
+  return r2 + (1 - 2 * th) * q + th * (1 - th) * qd;
 }
 
 static void dense_state(const dense_t *d, int n, double th, double *x) {
@@ -413,6 +404,21 @@ static const double E1 = 71.0 / 57600.0, E3 = -71.0 / 16695.0, E4 = 71.0 / 1920.
 static const double D1 = -12715105075.0 / 11282082432.0, D3 = 87487479700.0 / 32700410799.0,
                     D4 = -10690763975.0 / 1880347072.0, D5 = 701980252875.0 / 199316789632.0,
                     D6 = -1453857185.0 / 822651844.0, D7 = 69997945.0 / 29380423.0;
+/* ROS4 (Hairer & Wanner, Solving ODEs II, sec. IV.7): L-stable order 4 with an L-stable
+ * embedded order 3, 4 stages, 3 f evaluations (stage 4 reuses stage 3's). In the form
+ * (I - h g J) K_i = h g f(t + a_i h, y + sum_j a_ij K_j) + g sum_j c_ij K_j + g g_i h^2 df/dt,
+ * y1 = y + sum m_i K_i, error = sum e_i K_i. */
+static const double RG = 0.57282;
+static const double RA21 = 2.0, RA31 = 1.867943637803922, RA32 = 0.2344449711399156;
+static const double RC21 = -7.137615036412310, RC31 = 2.580708087951457, RC32 = 0.6515950076447975,
+                    RC41 = -2.137148994382534, RC42 = -0.3214669691237626, RC43 = -0.6949742501781779;
+static const double RM1 = 2.255570073418735, RM2 = 0.2870493262186792, RM3 = 0.4353179431840180,
+                    RM4 = 1.093502252409163;
+static const double RE1 = -0.2815431932141155, RE2 = -0.07276199124938920, RE3 = -0.1082196201495311,
+                    RE4 = -1.093502252409163;
+static const double RAL2 = 1.14564, RAL3 = 0.6552168638155900;
+static const double RG1 = 0.57282, RG2 = -1.769193891319233, RG3 = 0.7592633437920482,
+                    RG4 = -0.1049021087100450;
 
 /* One whole run. x0 [n], p [np]. Returns r->status. */
 int nlg_run(nlg_run_t *r, const double *x0, const double *p) {
@@ -445,7 +451,7 @@ int nlg_run(nlg_run_t *r, const double *x0, const double *p) {
   double *y = mem, *y1 = y + nd, *ys = y1 + nd, *k1 = ys + nd, *k2 = k1 + nd, *k3 = k2 + nd, *k4 = k3 + nd;
   double *k5 = k4 + nd, *k6 = k5 + nd, *k7 = k6 + nd, *er = k7 + nd, *dc = er + nd; /* dc: 5 n */
   double *xt = dc + 5 * nd, *vt = xt + nd, *tmp = vt + nd, *f1 = tmp + nd, *f2 = f1 + nd;
-  double *pw = f2 + nd;
+  double *ft = f2 + nd, *pw = ft + nd;  /* ft: df/dt under a schedule (Rosenbrock) */
   double *sb0 = pw + r->np, *sb1 = sb0 + 3 * (nsw > 0 ? nsw : 1), *sbt = sb1 + 3 * (nsw > 0 ? nsw : 1);
   double *J = sbt + 3 * (nsw > 0 ? nsw : 1), *W = J + nd * nd;
   c.p = pw;
@@ -538,35 +544,49 @@ int nlg_run(nlg_run_t *r, const double *x0, const double *p) {
         errn = err_norm(r, er, y, y1);
       }
     } else {
-      /* Rosenbrock ode23s: W = I - h d J, Jacobian at the step start (reused after a rejection) */
+      /* Rosenbrock ROS4: W = I - h g J, Jacobian at the step start (reused after a rejection) */
       if (!jac_ok || jac_t != t) {
         params_at(&c, t);
         r->jac_evals++;
         call3(&c.cj, y, c.p, NULL, J);
         jac_ok = all_finite(J, n * n); jac_t = t;
+        if (jac_ok && r->n_sched > 0) {  /* df/dt of the schedule (forward difference) */
+          double dt = 1e-7 * fmax(fabs(t), 1e-3);
+          jac_ok = !rhs(&c, t + dt, y, ft);
+          for (i = 0; i < n; i++) ft[i] = (ft[i] - k1[i]) / dt;
+        }
       }
       if (!jac_ok) errn = INFINITY;
       else {
-        for (i = 0; i < n * n; i++) W[i] = -h * ROS_D * J[i];
+        double hg = h * RG, h2 = h * h * RG;
+        int dft = r->n_sched > 0;
+        for (i = 0; i < n * n; i++) W[i] = -hg * J[i];
         for (i = 0; i < n; i++) W[i + i * n] += 1.0;
         if (lu_factor(W, piv, n)) errn = INFINITY;
         else {
-          const double e32 = 6.0 + sqrt(2.0);
-          memcpy(k2, k1, sizeof(double) * nd);            /* k2 <- K1 = W^-1 F0 */
+          /* K1..K4 in k2..k5; F2, F3 in f1, f2 */
+          for (i = 0; i < n; i++) k2[i] = hg * k1[i] + (dft ? h2 * RG1 * ft[i] : 0);
           lu_solve(W, piv, n, k2);
-          for (i = 0; i < n; i++) y1[i] = y[i] + 0.5 * h * k2[i];
-          bad |= rhs(&c, t + 0.5 * h, y1, f1);           /* F1 */
-          for (i = 0; i < n; i++) k3[i] = f1[i] - k2[i];
+          for (i = 0; i < n; i++) y1[i] = y[i] + RA21 * k2[i];
+          bad |= rhs(&c, t + RAL2 * h, y1, f1);
+          for (i = 0; i < n; i++) k3[i] = hg * f1[i] + RG * RC21 * k2[i] + (dft ? h2 * RG2 * ft[i] : 0);
           lu_solve(W, piv, n, k3);
-          for (i = 0; i < n; i++) { k3[i] += k2[i]; y1[i] = y[i] + h * k3[i]; }   /* K2, y_new */
-          bad |= rhs(&c, t + h, y1, k7);                 /* F2 */
-          for (i = 0; i < n; i++) k4[i] = k7[i] - e32 * (k3[i] - f1[i]) - 2.0 * (k2[i] - k1[i]);
-          lu_solve(W, piv, n, k4);                        /* K3 */
-          if (bad) errn = INFINITY;
-          else {
-            for (i = 0; i < n; i++) er[i] = h / 6.0 * (k2[i] - 2.0 * k3[i] + k4[i]);
-            errn = err_norm(r, er, y, y1);
+          for (i = 0; i < n; i++) y1[i] = y[i] + RA31 * k2[i] + RA32 * k3[i];
+          bad |= rhs(&c, t + RAL3 * h, y1, f2);
+          for (i = 0; i < n; i++)
+            k4[i] = hg * f2[i] + RG * (RC31 * k2[i] + RC32 * k3[i]) + (dft ? h2 * RG3 * ft[i] : 0);
+          lu_solve(W, piv, n, k4);
+          for (i = 0; i < n; i++)
+            k5[i] = hg * f2[i] + RG * (RC41 * k2[i] + RC42 * k3[i] + RC43 * k4[i])
+                    + (dft ? h2 * RG4 * ft[i] : 0);
+          lu_solve(W, piv, n, k5);
+          for (i = 0; i < n; i++) {
+            y1[i] = y[i] + RM1 * k2[i] + RM2 * k3[i] + RM3 * k4[i] + RM4 * k5[i];
+            er[i] = RE1 * k2[i] + RE2 * k3[i] + RE3 * k4[i] + RE4 * k5[i];
           }
+          errn = bad ? INFINITY : err_norm(r, er, y, y1);
+          /* f at the new point: the dense output's end slope and the next step's first stage */
+          if (errn <= 1.0 && rhs(&c, t + h, y1, k7)) errn = INFINITY;
         }
       }
     }
@@ -583,7 +603,11 @@ int nlg_run(nlg_run_t *r, const double *x0, const double *p) {
         }
       } else {
         d.kind = 1;
-        for (i = 0; i < n; i++) { dc[i] = y[i]; dc[nd + i] = k2[i]; dc[2 * nd + i] = k3[i]; }
+        for (i = 0; i < n; i++) {
+          double ydiff = y1[i] - y[i], bspl = h * k1[i] - ydiff;
+          dc[i] = y[i]; dc[nd + i] = ydiff; dc[2 * nd + i] = bspl; dc[3 * nd + i] = -h * k7[i] + ydiff - bspl;
+          dc[4 * nd + i] = 0;
+        }
       }
       if (use_layers) {
         switching(&c, t + h, y1, k7, sb1);
@@ -637,7 +661,7 @@ int nlg_run(nlg_run_t *r, const double *x0, const double *p) {
       r->t_stop = t;
       st = check_states(r, y);
       if (st != ST_OK) goto done;
-      /* PI control (Hairer's dopri5, beta = 0.04) or elementary control for the 2nd-order pair */
+      /* PI control (Hairer's dopri5, beta = 0.04) or elementary control for the 4(3) Rosenbrock pair */
       double fac;
       if (d.kind == 0) {
         double fac11 = pow(fmax(errn, 1e-10), 0.2 - 0.04 * 0.75);
@@ -646,7 +670,7 @@ int nlg_run(nlg_run_t *r, const double *x0, const double *p) {
         hnew = h / fac;
         facold = fmax(errn, 1e-4);
       } else {
-        fac = 0.9 * pow(fmax(errn, 1e-10), -1.0 / 3.0);
+        fac = 0.9 * pow(fmax(errn, 1e-10), -0.25);
         hnew = h * fmin(5.0, fmax(0.2, fac));
       }
       if (last_rejected && hnew > h) hnew = h;
@@ -668,7 +692,7 @@ int nlg_run(nlg_run_t *r, const double *x0, const double *p) {
       r->rejected++;
       if (!isfinite(errn)) hnew = 0.25 * h;
       else if (!stiff) hnew = h / fmin(10.0, pow(errn, 0.2 - 0.04 * 0.75) / 0.9);
-      else hnew = h * fmax(0.2, 0.9 * pow(errn, -1.0 / 3.0));
+      else hnew = h * fmax(0.2, 0.9 * pow(errn, -0.25));
       last_rejected = 1;
       h = hnew;
     }

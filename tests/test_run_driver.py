@@ -86,16 +86,16 @@ def _oscillator_exact(t, k, c, x0):
     return x0 * np.exp(-a * t) * (np.cos(wd * t) + a / wd * np.sin(wd * t))
 
 
-@pytest.mark.parametrize("mode, order", [("explicit", 5), ("implicit", 2)])
+@pytest.mark.parametrize("mode, order", [("explicit", 5), ("implicit", 4)])
 def test_convergence_order_on_a_linear_oscillator(small_models, mode, order):
     """Fixed steps h (hmax = h0 = h, loose tolerance: no rejection): the error at t = 2 s
-    falls as h^order (Dormand-Prince 5, ode23s 2)."""
+    falls as h^order (Dormand-Prince 5, Rosenbrock ROS4 4)."""
     m = small_models["oscillator"]
     k, c = (2 * math.pi * 3) ** 2, 1.5
     p = np.array([k, c, 1.0])
     T = 2.0
     errs = []
-    steps = (2e-3, 1e-3, 5e-4) if mode == "explicit" else (4e-4, 2e-4, 1e-4)
+    steps = (2e-3, 1e-3, 5e-4)
     for h in steps:
         s = _settings(m, T, [T], rtol=0.5, atol=np.full(2, 1.0), h0=h, hmax=h, stiff_mode=mode,
                       layers=False)
@@ -204,6 +204,28 @@ def test_decay_rates_at_stable_points_match_cvodes(compiled, name, V, Fz):
     assert got.growth_rate == pytest.approx(ref.growth_rate, rel=1e-3)
 
 
+@pytest.mark.parametrize("stiffness", ["auto", "implicit"])
+def test_rosenbrock_pair_matches_cvodes_on_coulomb9(compiled, stiffness):
+    """The implicit ROS4 pair (alone, or switched in on the stiffness test: the stroke's
+    orifice damping on the touchdown, the stuck friction at stable points): the decay rate at
+    a stable point within 1e-3, the bench cycle's amplitudes within 1e-4."""
+    m = compiled("coulomb9")
+    p = m.param_vector(V=78.1, Fz=4.45e4)
+    kw = dict(t_end=6.0, window=4.0, psi0=1e-2)
+    ref = simulate(m, p, SimulationOptions(**TIGHT_CVODES, **kw)).metrics()
+    r = simulate(m, p, SimulationOptions(stiffness=stiffness, **kw))
+    assert r.counters["stiff_steps"] > 100 and r.counters["jac_evals"] >= r.counters["stiff_steps"]
+    assert r.metrics().growth_rate == pytest.approx(ref.growth_rate, rel=1e-3)
+    if stiffness == "auto":
+        p = m.param_vector(V=50.0, Fz=1.5e5)
+        ref = simulate(m, p, SimulationOptions(**TIGHT_CVODES)).metrics()
+        r = simulate(m, p, SimulationOptions(stiffness="auto"))
+        assert r.counters["stiff_switches"] >= 1 and r.counters["stiff_steps"] > 500
+        got = r.metrics()
+        assert got.psi_amp == pytest.approx(ref.psi_amp, rel=1e-4)
+        assert got.delta_amp == pytest.approx(ref.delta_amp, rel=1e-4)
+
+
 # --- switching layers ---------------------------------------------------------------------
 def test_layer_handling_at_the_sharp_reversal_point(compiled):
     """V = 72.9 m/s, Fz = 200 kN on the contact-load formulation from its static equilibrium
@@ -243,11 +265,13 @@ class _Inputs:
     values: np.ndarray
 
 
-def test_piecewise_linear_input_schedule(small_models):
-    """psi' = k_psi(t), k_psi: 0 -> 2 over [0, 1] s, 2 until 2 s, held after the last knot."""
+@pytest.mark.parametrize("stiffness", ["explicit", "implicit"])
+def test_piecewise_linear_input_schedule(small_models, stiffness):
+    """psi' = k_psi(t), k_psi: 0 -> 2 over [0, 1] s, 2 until 2 s, held after the last knot
+    (the implicit pair needs its df/dt term here: f depends on t alone)."""
     m = small_models["integrator"]
     inputs = _Inputs(np.array([0.0, 1.0, 2.0]), ["k_psi"], np.array([[0.0], [2.0], [2.0]]))
-    opts = SimulationOptions(t_end=3.0, window=1.0, reltol=1e-10, abstol=1e-12)
+    opts = SimulationOptions(t_end=3.0, window=1.0, reltol=1e-10, abstol=1e-12, stiffness=stiffness)
     r = simulate(m, np.array([5.0, 0.0, 1.0]), opts, x0=np.array([0.0]), inputs=inputs)
     exact = np.where(r.t <= 1.0, r.t**2, 1.0 + 2.0 * (r.t - 1.0))  # held at 2 after t = 2 s
     assert r.status == "ok" and np.max(np.abs(r.x[0] - exact)) < 1e-9
