@@ -57,6 +57,10 @@ def _add_sim_args(p: argparse.ArgumentParser, t_end_help: str = "") -> None:
     p.add_argument("--atol", type=float, default=1e-8, help="absolute tolerance (both integrators)")
     p.add_argument("--stroke-atol", type=float, default=1e-6,
                    help="generated integrator: absolute tolerance of eta [m] and eta_dot [m/s]")
+    p.add_argument("--stiffness", choices=("auto", "explicit", "implicit"), default="auto",
+                   help="generated integrator: auto (default: Dormand-Prince, switched to the "
+                        "implicit Rosenbrock pair while the explicit step is stability-limited), "
+                        "explicit (Dormand-Prince only) or implicit (Rosenbrock only)")
     p.add_argument("--stable-amplitude", type=float, default=1e-3,
                    help="psi and delta amplitudes below this are 'stable' [rad]")
     p.add_argument("--dominance-ratio", type=float, default=1.0,
@@ -101,7 +105,8 @@ def sim_options_from_args(args: argparse.Namespace, record: str = "window"):
     try:
         sim = SimulationOptions(t_end=args.t_end, psi0=args.psi0, start=args.start, window=window,
                                 method=args.method, reltol=args.rtol, abstol=args.atol, record=record,
-                                integrator=args.integrator, stroke_abstol=args.stroke_atol)
+                                integrator=args.integrator, stroke_abstol=args.stroke_atol,
+                                stiffness=args.stiffness)
         met = MetricOptions(stable_amplitude=args.stable_amplitude, dominance_ratio=args.dominance_ratio,
                             growth_tol=args.growth_tol)
     except ValueError as exc:

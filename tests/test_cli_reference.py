@@ -70,7 +70,8 @@ def _help(*command) -> str:
     ("simulate", ["--rtol RTOL           relative tolerance (both integrators) (default: 1e-06)",
                   "(default: 1e-08)", "(default: 0.01)", "(default: csv)",
                   "(default: 30.0, or the last time of --inputs)"]),
-    ("map", ["(default: 1e-06)", "(default: 2)", "(default: 10.0)", "(default: 30.0)"]),
+    ("map", ["(default: 1e-06)", "(default: 2)", "(default: 10.0)", "(default: 30.0)",
+             "{auto,explicit,implicit}"]),
     ("boundary", ["(default: V)", "(default: 1e-06)", "(default: 41)"]),
     ("params", ["(default: text)"]),
     ("charts", ["(default: linear5)"]),
@@ -101,3 +102,13 @@ def test_output_into_a_closed_pipe_is_not_a_traceback():
     res = subprocess.run(cmd, shell=True, capture_output=True, text=True, timeout=120)
     assert "Traceback" not in res.stderr and "BrokenPipe" not in res.stderr, res.stderr
     assert res.stdout.strip()
+
+
+@pytest.mark.parametrize("flag, expect", [([], "auto"), (["--stiffness", "explicit"], "explicit")])
+def test_stiffness_flag_reaches_the_simulation_options(flag, expect):
+    from nlgshimmy.commands.nonlinear import sim_options_from_args
+
+    parser = build_parser()
+    args = parser.parse_args(["simulate", "--model", "coulomb9", "--out", "x", *flag])
+    sim, _ = sim_options_from_args(args)
+    assert sim.stiffness == expect

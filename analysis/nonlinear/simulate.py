@@ -81,9 +81,10 @@ class SimulationOptions:
 
     integrator: "generated" (the model library's run routine, default) or "cvodes" (the
     reference). Generated only: stroke_abstol: absolute tolerance of the stroke states eta
-    [m] and eta_dot [m/s] (None: abstol); stiffness: "explicit" (Dormand-Prince, default:
-    fastest at stable points too, measured), "auto" (switched to the implicit Rosenbrock pair
-    while the explicit step is stability-limited) or "implicit"; layers: step through the
+    [m] and eta_dot [m/s] (None: abstol); stiffness: "auto" (default: Dormand-Prince,
+    switched to the implicit Rosenbrock ROS4 pair while the explicit step is
+    stability-limited, e.g. by the orifice damping on the touchdown or by stuck friction),
+    "explicit" (Dormand-Prince only) or "implicit" (ROS4 only); layers: step through the
     model's switching layers (False: plain step control); layer_margin: the layer spans
     |s| <= layer_margin w; layer_step: step inside a
     layer as a fraction of its crossing time w / |ds/dt|.
@@ -104,7 +105,7 @@ class SimulationOptions:
     limits: StateLimits = field(default_factory=StateLimits)
     integrator: str = "generated"
     stroke_abstol: float | None = 1e-6
-    stiffness: str = "explicit"
+    stiffness: str = "auto"
     layers: bool = True
     layer_margin: float = 2.0
     layer_step: float = 1.0
