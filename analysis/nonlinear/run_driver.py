@@ -1,8 +1,8 @@
 """The generated run routine: a whole simulation in C, called once per run (ctypes).
 
 Every model library contains ``nlg_run`` (``codegen/run_driver.c``): an embedded
-Dormand-Prince 5(4) pair with PI step control, per-state tolerances and dense output, an
-ode23s Rosenbrock pair for stiff stretches, the model's switching layers, the samples of the
+Dormand-Prince 5(4) pair with PI step control, per-state tolerances and dense output, a
+Rosenbrock ROS4 4(3) pair for stiff stretches, the model's switching layers, the samples of the
 metrics window, the extrema of the tracked states refined on the dense output, the state and
 output limit checks and the counters. Python only prepares arrays and reads the results:
 no Python or CasADi runs inside the integration. ctypes releases the GIL during the call and
