@@ -30,10 +30,11 @@ def test_schedule_interpolates_linearly_and_holds_outside():
         InputSchedule(np.array([1.0, 3.0, 3.0]), ("V",), np.array([1.0, 2.0, 3.0]))
 
 
-def test_constant_inputs_reproduce_the_step_run(compiled):
+@pytest.mark.parametrize("integrator", ["generated", "cvodes"])
+def test_constant_inputs_reproduce_the_step_run(compiled, integrator):
     m = compiled("nonlinear5")
     p = m.param_vector(V=40.0, Fz=6.0e4)
-    opts = SimulationOptions(t_end=6.0, window=2.0, record="full")
+    opts = SimulationOptions(t_end=6.0, window=2.0, record="full", integrator=integrator)
     step = simulate(m, p, opts)
     const = InputSchedule.constant(("V", "Fz"), (40.0, 6.0e4), 6.0)
     sched = simulate(m, m.param_vector(), opts, inputs=const)
@@ -41,6 +42,9 @@ def test_constant_inputs_reproduce_the_step_run(compiled):
     # not bitwise (the schedule goes through an MX wrapper of the same dae): measured 3e-12 rad
     assert np.max(np.abs(step.x - sched.x)) < 1e-9
     assert step.metrics().psi_amp == pytest.approx(sched.metrics().psi_amp, rel=1e-8)
+    # the counters describe the schedule run too (CVODES' were zeros before)
+    for key in ("steps", "f_evals"):
+        assert sched.counters[key] == pytest.approx(step.counters[key], rel=0.2), key
 
 
 def test_ramp_in_v_is_integrated_exactly_not_piecewise_constant(compiled):

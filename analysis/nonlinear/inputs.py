@@ -339,17 +339,21 @@ class ScheduleStepper:
 
     ``advance(x, start, duration, rate)`` -> (sample times [k], states [n, k], parameters
     [np, k] at those times), the samples at ``start + (1..N) duration / N`` (N = duration x
-    rate, as the step-input runs); raises RuntimeError if CVODES stops.
+    rate, as the step-input runs); raises RuntimeError if CVODES stops. CVODES' statistics
+    of every piece are added to ``counters`` (as for the step-input runs).
     """
 
-    def __init__(self, model, p: Sequence[float], inputs: InputSchedule, opts):
-        self.model, self.inputs, self.opts = model, inputs, opts
+    def __init__(self, model, p: Sequence[float], inputs: InputSchedule, opts,
+                 counters: dict | None = None):
+        self.model, self.inputs, self.opts, self.counters = model, inputs, opts, counters
         self.p = schedule_params(model, np.asarray(p, dtype=float), inputs)
 
     def params(self, t: float | np.ndarray) -> np.ndarray:
         return self.inputs.params_at(self.model, self.p, t)
 
     def advance(self, x: np.ndarray, start: float, duration: float, rate: float):
+        from .simulate import add_cvodes_stats
+
         n = max(1, int(round(duration * rate)))
         grid = np.linspace(duration / n, duration, n)
         end = start + duration
@@ -369,6 +373,7 @@ class ScheduleStepper:
             integ = _piece_integrator(self.model, rel_grid, self.opts)
             seg = np.asarray(integ(x0=x, p=np.concatenate([pa, slope]))["xf"]).reshape(
                 self.model.n_states, -1)
+            add_cvodes_stats(self.counters, integ)
             x = seg[:, -1].copy()
             keep = seg[:, :rel.size]
             ts.append(mine)

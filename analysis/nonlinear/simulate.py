@@ -342,7 +342,7 @@ def simulate(model: CompiledModel, p, options: SimulationOptions | None = None,
     elif inputs is not None:
         from .inputs import ScheduleStepper
 
-        stepper = ScheduleStepper(model, p, inputs, opts)
+        stepper = ScheduleStepper(model, p, inputs, opts, counters)
         advance, p = stepper.advance, stepper.params(0.0)
     if x0 is None:
         try:
@@ -398,14 +398,21 @@ def _step_input_advance(model: CompiledModel, p: np.ndarray, opts: SimulationOpt
     def advance(x: np.ndarray, start: float, duration: float, rate: float):
         integ, grid = _integrator(model, duration, rate, opts)
         xf = np.asarray(integ(x0=x, p=p)["xf"])
-        if counters is not None:
-            st = integ.stats()
-            for key, name in (("steps", "nsteps"), ("f_evals", "nfevals"), ("rejected", "netfails"),
-                              ("jac_evals", "nlinsetups")):
-                counters[key] += int(st.get(name, 0))
+        add_cvodes_stats(counters, integ)
         return start + grid, xf, p
 
     return advance
+
+
+def add_cvodes_stats(counters: dict | None, integ) -> None:
+    """Add the statistics of the last call of a CVODES ``integ`` to ``counters`` (steps,
+    f_evals, rejected = error-test failures, jac_evals = linear-solver setups)."""
+    if counters is None:
+        return
+    st = integ.stats()
+    for key, name in (("steps", "nsteps"), ("f_evals", "nfevals"), ("rejected", "netfails"),
+                      ("jac_evals", "nlinsetups")):
+        counters[key] += int(st.get(name, 0))
 
 
 def _params_at_start(model: CompiledModel, p: np.ndarray, inputs) -> np.ndarray:
