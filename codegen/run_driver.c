@@ -84,7 +84,8 @@ typedef struct {
   const int *sched_index;      /* [n_sched] */
   const double *sched_values;  /* [n_knots * n_sched] */
   /* results */
-  long steps, rejected, f_evals, jac_evals, sw_evals, layer_crossings, layer_rejects;
+  long steps, rejected, f_evals, jac_evals, sw_evals, layer_crossings, layer_rejects;  /* crossing:
+                                 out of a layer on the other side from where it was entered */
   long stiff_steps, stiff_switches;
   long n_samples_done;
   double t_stop, h_last;
@@ -437,14 +438,15 @@ int nlg_run(nlg_run_t *r, const double *x0, const double *p) {
   size_t nd = (size_t)n;
   double *mem = (double *)calloc(nd * 30 + (size_t)r->np + 9 * (size_t)(nsw > 0 ? nsw : 1) + nd * nd * 2, sizeof(double));
   int *piv = (int *)calloc(nd, sizeof(int));
+  int *side = (int *)calloc((size_t)(nsw > 0 ? nsw : 1), sizeof(int));  /* last side out of each layer */
   casadi_int nq = q_sparsity_out(0)[0];
   double *qv = (double *)calloc((size_t)(nq > 0 ? nq : 1), sizeof(double));
-  int ok = mem && piv && qv;
+  int ok = mem && piv && qv && side;
   ok = ok && call_init(&c.cf, f_q, f_q_work) && call_init(&c.cj, f_x, f_x_work) && call_init(&c.co, out, out_work)
        && call_init(&c.cs, sw, sw_work) && call_init(&c.cq, q, q_work);
   if (!ok) {
     r->status = ST_FAILED; r->reason = R_NO_MEMORY;
-    free(mem); free(piv); free(qv);
+    free(mem); free(piv); free(qv); free(side);
     call_free(&c.cf); call_free(&c.cj); call_free(&c.co); call_free(&c.cs); call_free(&c.cq);
     return r->status;
   }
@@ -493,7 +495,11 @@ int nlg_run(nlg_run_t *r, const double *x0, const double *p) {
   }
   if (h > hmax) h = hmax;
   int use_layers = r->layers && nsw > 0;
-  if (use_layers) switching(&c, t, y, k1, sb0);
+  if (use_layers) {
+    switching(&c, t, y, k1, sb0);
+    for (i = 0; i < nsw; i++)
+      if (fabs(sb0[i]) > r->layer_margin * sb0[nsw + i]) side[i] = sb0[i] > 0 ? 1 : -1;
+  }
 
   int stiff = r->stiff_mode == 2;
   long iasti = 0, nonsti = 0, slow_stiff = 0, quiet_until = 0;
@@ -628,7 +634,16 @@ int nlg_run(nlg_run_t *r, const double *x0, const double *p) {
           continue;  /* redo from t with the shorter step; the controller's h is kept below */
         }
         int j;
-        for (j = 0; j < nsw; j++) if (sb0[j] * sb1[j] < 0) r->layer_crossings++;
+        /* a crossing: out of the layer on the other side from where it was entered (sign
+           changes inside the layer, e.g. while stuck, are not crossings) */
+        for (j = 0; j < nsw; j++) {
+          double s1 = sb1[j];
+          if (fabs(s1) > r->layer_margin * sb1[nsw + j]) {
+            int now = s1 > 0 ? 1 : -1;
+            if (side[j] != 0 && now != side[j]) r->layer_crossings++;
+            side[j] = now;
+          }
+        }
       }
       st = write_samples(&c, &d, tmp);
       if (st == ST_OK) record_extrema(r, &d);
@@ -700,7 +715,7 @@ int nlg_run(nlg_run_t *r, const double *x0, const double *p) {
 done:
   r->status = st;
   r->h_last = h;
-  free(mem); free(piv); free(qv);
+  free(mem); free(piv); free(qv); free(side);
   call_free(&c.cf); call_free(&c.cj); call_free(&c.co); call_free(&c.cs); call_free(&c.cq);
   return st;
 }

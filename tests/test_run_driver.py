@@ -38,6 +38,14 @@ def _small_model(name, states, rhs, params=("k_psi", "c_psi", "Iz")) -> Symbolic
                          mass=sp.eye(len(xs)), forcing=forcing)
 
 
+def _switching_oscillator() -> SymbolicModel:
+    from dataclasses import replace
+
+    m = _small_model("switching", ("psi", "psi_dot"), ("psi_dot", "-k_psi*psi/Iz"))
+    psi_dot, c_psi = m.states[1], m.params[1]
+    return replace(m, switching={"rate": (psi_dot, c_psi)})
+
+
 @pytest.fixture(scope="module")
 def small_models(tmp_path_factory):
     root = tmp_path_factory.mktemp("generated")
@@ -53,6 +61,8 @@ def small_models(tmp_path_factory):
         "nan_after_one": _small_model("nan_after_one", ("tau", "chi"), ("1", "sqrt(1 - tau)")),
         # tau' = k_psi: with a schedule of k_psi, tau is the integral of a piecewise-linear input
         "integrator": _small_model("integrator", ("tau",), ("k_psi",)),
+        # the undamped oscillator with a switching output s = psi_dot of layer width c_psi
+        "switching": _switching_oscillator(),
     }
     return {k: CompiledModel.from_manifest_entry(ensure_built(m, root=root)) for k, m in models.items()}
 
@@ -243,6 +253,18 @@ def test_layer_handling_at_the_sharp_reversal_point(compiled):
         return max(abs(met.psi_amp / ref.psi_amp - 1), abs(met.delta_amp / ref.delta_amp - 1))
 
     assert error(True) < 1e-4 < error(False)
+
+
+@pytest.mark.parametrize("width, crossings", [(0.1, 19), (10.0, 0)])
+def test_layer_crossings_count_passages_not_sign_changes(small_models, width, crossings):
+    """psi = cos(2 pi t): s = psi_dot changes sign 20 times in 10 s. With a layer of width 0.1
+    (edge 0.2 << 2 pi) each sign change after the first exit is a passage; with width 10
+    (edge 20 > 2 pi) s never leaves the layer: no crossing."""
+    m = small_models["switching"]
+    p = np.array([(2 * math.pi) ** 2, width, 1.0])
+    s = _settings(m, 10.0, [10.0], rtol=1e-8, atol=np.full(2, 1e-10))
+    r = run_driver.run(m, p, np.array([1.0, 0.0]), s)
+    assert r.status == "ok" and r.counters["layer_crossings"] == crossings
 
 
 def test_a_model_without_switching_outputs(compiled):
