@@ -4,9 +4,11 @@
 Per run (serial, in process): every point of the sub-grid (default 10 x 10) with the
 generated run routine and with the CVODES baseline (Adams rtol 1e-6) in the same run: median
 and worst time per run, their ratio, and the median / worst steps and f evaluations per run
-(deterministic). Speedup: the sub-grid map with 1 and 2 local worker processes. Headline: the
-n x n map on 2 workers (process pool, worker start-up included). Usage: ``python
-bench/bench_map.py [--model coulomb9] [--n 50] [--n-speedup 10] [--dask] [--skip-baseline]``.
+(deterministic). Speedup: a map with 1 and 2 local worker processes, by default the headline
+n x n map itself (a small map understates it: the worker start-up is a larger share).
+Headline: the n x n map on 2 workers (process pool, worker start-up included). Usage:
+``python bench/bench_map.py [--model coulomb9] [--n 50] [--n-per-run 10] [--n-speedup N]
+[--dask] [--skip-baseline]``.
 """
 
 from __future__ import annotations
@@ -50,12 +52,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default="coulomb9")
     ap.add_argument("--n", type=int, default=50, help="headline grid n x n")
-    ap.add_argument("--n-speedup", type=int, default=10, help="sub-grid for per-run times and the speedup")
+    ap.add_argument("--n-per-run", type=int, default=10, help="sub-grid for the per-run times")
+    ap.add_argument("--n-speedup", type=int, default=None,
+                    help="grid of the 1- vs 2-worker speedup (default: --n, the headline map)")
     ap.add_argument("--dask", action="store_true", help="use a local dask cluster instead of processes")
     ap.add_argument("--skip-baseline", action="store_true", help="no CVODES per-run baseline")
     a = ap.parse_args()
     m = nlgshimmy.load(a.model)
-    k = a.n_speedup
+    k = a.n_per_run
     gen = per_run(m, k, SimulationOptions())
     print(f"{a.model} {k}x{k} per run, generated: median {np.median(gen['t']) * 1e3:.1f} ms, worst "
           f"{gen['t'].max() * 1e3:.1f} ms; steps median {np.median(gen['steps']):.0f} / worst "
@@ -68,17 +72,22 @@ def main() -> None:
               f"{bt.max() * 1e3:.1f} ms; steps median {np.median(base['steps']):.0f}, f evals median "
               f"{np.median(base['f']):.0f}; generated / baseline: median {np.median(gen['t'] / bt):.3f}, "
               f"total {gen['t'].sum() / bt.sum():.3f}; same class at {same} of {k * k} points")
-    t1, _ = timed_map(m, k, 1)
-    t2, _ = timed_map(m, k, 2, a.dask)
-    print(f"{a.model} {k}x{k} map: 1 worker {t1:.1f} s ({t1 / k**2 * 1e3:.0f} ms/pt), "
+    ks = a.n_speedup or a.n
+    t1, _ = timed_map(m, ks, 1)
+    if ks == a.n:
+        t2, res = timed_map(m, ks, 2, a.dask)
+        tn = t2
+    else:
+        t2, _ = timed_map(m, ks, 2, a.dask)
+        tn, res = timed_map(m, a.n, 2, a.dask)
+    print(f"{a.model} {ks}x{ks} map: 1 worker {t1:.1f} s ({t1 / ks**2 * 1e3:.0f} ms/pt), "
           f"2 workers {t2:.1f} s; speedup {t1 / t2:.2f}x")
-    tn, res = timed_map(m, a.n, 2, a.dask)
     ds = res.dataset
     print(f"{a.model} {a.n}x{a.n} on 2 workers: {tn:.1f} s ({a.n**2 / tn:.1f} pt/s); regions {res.counts()}; "
           f"steps per run median {float(ds['n_steps'].median()):.0f} / worst {int(ds['n_steps'].max())}, "
           f"f evals median {float(ds['n_f_evals'].median()):.0f}")
     print(f"HEADLINE {a.model} {a.n}x{a.n} map on 2 workers: {tn:.1f} s; speedup 1->2 workers "
-          f"{t1 / t2:.2f}x ({'dask' if a.dask else 'processes'}); {k}x{k} per run median "
+          f"{t1 / t2:.2f}x on {ks}x{ks} ({'dask' if a.dask else 'processes'}); {k}x{k} per run median "
           f"{np.median(gen['t']) * 1e3:.1f} ms, worst {gen['t'].max() * 1e3:.1f} ms")
 
 
