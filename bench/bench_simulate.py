@@ -36,6 +36,8 @@ CONFIGS = [
     ("generated default, no layers", dict(layers=False)),
     ("generated default, stiffness auto", dict(stiffness="auto")),
     ("generated default, stiffness implicit", dict(stiffness="implicit")),
+    ("generated stroke atol 3e-7", dict(stroke_abstol=3e-7)),
+    ("generated rtol 5e-7 atol 5e-9, stroke atol 5e-7", dict(reltol=5e-7, abstol=5e-9, stroke_abstol=5e-7)),
     ("generated rtol 1e-6 atol 1e-8, stroke atol = atol", dict(stroke_abstol=None)),
     ("generated rtol 1e-8 atol 1e-10, stroke atol = atol",
      dict(reltol=1e-8, abstol=1e-10, stroke_abstol=None)),
