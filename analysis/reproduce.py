@@ -359,7 +359,9 @@ def _integrator_text(o: SimulationOptions) -> str:
     if o.integrator == "cvodes":
         return f"CVODES {o.method} rtol {o.reltol:g} atol {o.abstol:g}"
     stroke = f", stroke atol {o.stroke_abstol:g}" if o.stroke_abstol is not None else ""
-    return f"generated Dormand-Prince 5(4) rtol {o.reltol:g} atol {o.abstol:g}{stroke}"
+    pair = {"auto": "Dormand-Prince 5(4), Rosenbrock ROS4 on stiff stretches",
+            "explicit": "Dormand-Prince 5(4)", "implicit": "Rosenbrock ROS4"}[o.stiffness]
+    return f"generated {pair}, rtol {o.reltol:g} atol {o.abstol:g}{stroke}"
 
 
 def write_index(r: Reproducer, elapsed: float) -> Path:
