@@ -18,6 +18,7 @@ from nlgshimmy.analysis.nonlinear.metrics import (
     half_peak_to_peak,
     response_metrics,
 )
+from nlgshimmy.analysis.nonlinear.simulate import SimulationOptions, simulate
 
 T = np.arange(0.0, 5.0, 1e-3)
 
@@ -63,6 +64,19 @@ def test_classification_thresholds_are_options():
     assert classify(5e-4, 9e-4, "ok", o, growth=0.005) == "stable"
     assert classify(5e-4, 9e-4, "ok", o, growth=-0.2) == "stable"
     assert classify(0.05, 0.01, "ok", o, growth=0.05) == "rotational-dominant"
+
+
+def test_a_model_without_a_delta_state_is_classified_by_psi_alone(compiled):
+    """somieski1997 has no delta: its NaN delta amplitude neither keeps a decayed response out
+    of 'stable' nor makes a torsional shimmy 'lateral-dominant' (both happened before)."""
+    nan = math.nan
+    assert classify(2e-16, nan) == "stable"
+    assert classify(0.05, nan) == "rotational-dominant"
+    assert classify(5e-4, nan, growth=0.05) == "growing"
+    m = compiled("somieski1997")
+    r = simulate(m, m.param_vector(V=10.0, Fz=9e3), SimulationOptions(t_end=6.0, window=2.0))
+    met = r.metrics()
+    assert math.isnan(met.delta_amp) and met.psi_amp < 1e-6 and met.classification == "stable"
 
 
 def test_a_large_but_clearly_decaying_response_is_decaying_not_shimmy():

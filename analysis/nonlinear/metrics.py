@@ -185,15 +185,23 @@ def classify(psi_amp: float, delta_amp: float, status: str = "ok",
     """Class label (one of ``CLASSES``) from amplitudes [rad], a run status, the envelope
     growth rate [1/s] (NaN: unknown, treated as neither growing nor decaying) and ``grew``:
     the response rose above ``DECAY_PEAK_FACTOR`` x psi(0) during the run (then a decaying
-    envelope is a shimmy settling, not ``decaying``)."""
+    envelope is a shimmy settling, not ``decaying``). A NaN amplitude is a coordinate the
+    model does not have (no delta in a torsion-only model such as somieski1997): it neither
+    breaks stability nor dominates."""
     o = options or MetricOptions()
     if status != "ok":
         return "failed" if status == "failed" else "diverged"
-    if psi_amp < o.stable_amplitude and delta_amp < o.stable_amplitude:
+
+    def small(a: float) -> bool:
+        return math.isnan(a) or a < o.stable_amplitude
+
+    if small(psi_amp) and small(delta_amp):
         return "growing" if growth > o.growth_tol else "stable"
     if growth < -o.growth_tol and not grew:
         return "decaying"
-    return "rotational-dominant" if psi_amp >= o.dominance_ratio * delta_amp else "lateral-dominant"
+    if math.isnan(delta_amp) or psi_amp >= o.dominance_ratio * delta_amp:
+        return "rotational-dominant"
+    return "lateral-dominant"
 
 
 def _nan_metrics(status: str, options: MetricOptions) -> ResponseMetrics:
