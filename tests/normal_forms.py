@@ -45,6 +45,7 @@ register_family(FAMILY, [
     ParameterSpec("c5", "quintic coefficient (Bautin)", "1/s", **_FREE),
     *(ParameterSpec(n, "quadratic coefficient", "1/s", **_FREE)
       for n in ("a20", "a11", "a02", "b20", "b11", "b02")),
+    *(ParameterSpec(f"r{n}", f"Roessler's {n}", "-", **_FREE) for n in "abc"),
 ])
 
 STATES = (StateInfo("x", "-", "real part of z"), StateInfo("y", "-", "imaginary part of z"))
@@ -113,5 +114,19 @@ def quadratic_hopf_a(omega: float, c3: float, a20: float, a11: float, a02: float
     return cubic + (fxy * (fxx + fyy) - gxy * (gxx + gyy) - fxx * gxx + fyy * gyy) / (16 * omega)
 
 
+def roessler() -> SymbolicModel:
+    """Roessler's system X' = -Y - Z, Y' = X + a Y, Z' = b + Z (X - c) in states a tenth of
+    X, Y, Z (x = X / 10 is named psi, the state the cycle tools size a cycle by; its cycles
+    stay inside the default |psi| <= 1 rad limit): for a = b = 0.2 the period-1 cycle
+    doubles its period near c = 2.83, the first of the cascade to chaos."""
+    p = param_symbols(("ra", "rb", "rc"))
+    x, y, z = sp.symbols("psi y z", real=True)
+    info = tuple(StateInfo(n, "-", n) for n in ("psi", "y", "z"))
+    rhs = [-y - z, x + p["ra"] * y, p["rb"] / 10 + z * (10 * x - p["rc"])]
+    return SymbolicModel(name="roessler", description="Roessler system", family=FAMILY,
+                         states=(x, y, z), state_info=info, params=tuple(p.values()),
+                         mass=sp.eye(3), forcing=sp.Matrix(rhs), default_parameter_set=str(PARAMS_TOML))
+
+
 BUILDERS = {"stuart_landau": stuart_landau, "bautin": bautin, "quadratic_hopf": quadratic_hopf,
-            "ring_hopf": ring_hopf}
+            "ring_hopf": ring_hopf, "roessler": roessler}

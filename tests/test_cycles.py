@@ -9,6 +9,7 @@ from nlgshimmy.analysis.bifurcation.cycles import (
     CycleBranch,
     CycleProblem,
     CycleSettings,
+    continue_cycles,
     cycle_at,
     cycle_branch,
     start_from_simulation,
@@ -51,6 +52,43 @@ def test_bautin_fold_of_cycles(normal_forms):
     assert folds[0].amplitudes[0] == pytest.approx(np.sqrt(-c3 / (2 * c5)), rel=1e-5)
     i = folds[0].index
     assert not br.stable[max(i - 1, 0)] and br.stable[i + 2]
+
+
+def _distinct_maxima(x: np.ndarray, rel: float = 1e-3) -> int:
+    """Number of distinct local-maximum values of a sampled signal (within rel of its range)."""
+    peaks = np.sort(x[1:-1][(x[1:-1] > x[:-2]) & (x[1:-1] >= x[2:])])
+    return 1 + int(np.sum(np.diff(peaks) > rel * np.ptp(x)))
+
+
+def test_roessler_period_doubling_is_located_and_is_one(normal_forms):
+    """Roessler (a = b = 0.2) from its simulated period-1 cycle at c = 2.5: one PD point, with
+    a Floquet multiplier at -1, near the c ~ 2.83 of the literature. Independently, by time
+    integration: just below it the maxima of x alternate around the cycle's and their
+    differences shrink by the branch's multiplier per period; well below it one distinct
+    maximum remains, above it two (the doubled cycle)."""
+    m = normal_forms("roessler")
+    p = m.param_vector(ra=0.2, rb=0.2, rc=2.5)
+    problem = CycleProblem(m, p, "rc", CycleSettings(ntst=40, max_steps=60, h_max=0.2))
+    u0, _ = start_from_simulation(problem, t_end=300.0, window=20.0)
+    br = continue_cycles(problem, u0, 1.0, 2.0, 3.3)
+    pd = [s for s in br.special if s.kind == "PD"]
+    assert len(pd) == 1 and pd[0].located and 2.80 < pd[0].parameter < 2.86
+    assert min(abs(np.asarray(pd[0].multipliers) + 1)) < 1e-6
+    assert br.stable[0] and not br.stable[-1]
+    c_pd = pd[0].parameter
+    k = int(np.flatnonzero(br.parameter < c_pd)[-1])  # the last branch point before it
+    mu = br.multipliers[k][np.argmin(abs(br.multipliers[k] + 1))].real
+    r = simulate(m, m.param_vector(ra=0.2, rb=0.2, rc=br.parameter[k]),
+                 SimulationOptions(t_end=300.0, window=250.0, reltol=1e-11, abstol=1e-13))
+    _, xe = r.extrema["psi"]  # refined on the dense output
+    maxima = xe[xe > np.mean(xe)]
+    d = -np.diff(maxima)
+    assert np.median(d[1:] / d[:-1]) == pytest.approx(mu, rel=1e-2)
+    opts = SimulationOptions(t_end=600.0, window=60.0, reltol=1e-10, abstol=1e-12, sample_rate=200.0)
+    for c, expect in [(c_pd - 0.3, 1), (c_pd + 0.08, 2)]:
+        r = simulate(m, m.param_vector(ra=0.2, rb=0.2, rc=c), opts)
+        assert r.status == "ok"
+        assert _distinct_maxima(r.x[0][r.window_mask()]) == expect, c
 
 
 def test_floquet_multipliers_match_variational_monodromy(compiled):
