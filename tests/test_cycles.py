@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from nlgshimmy.analysis.bifurcation.cycle_result import CycleBranch
 from nlgshimmy.analysis.bifurcation.cycles import (
-    CycleBranch,
     CycleProblem,
     CycleSettings,
     continue_cycles,

@@ -29,7 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .cycles import CycleBranch, CycleError, CycleSettings, cycle_branch
+from .cycle_result import CycleBranch
+from .cycles import CycleError, CycleSettings, cycle_branch
 
 #: m/s: slices look for Hopf points down to this velocity, below the window
 V_SEARCH_MIN = 0.5

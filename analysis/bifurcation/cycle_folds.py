@@ -28,7 +28,8 @@ import scipy.sparse as sps
 import scipy.sparse.linalg as spla
 
 from . import continuation as cont
-from .cycles import CycleBranch, CycleError, CycleProblem, CycleSettings, SpecialPoint
+from .cycle_result import CycleBranch, SpecialPoint
+from .cycles import CycleError, CycleProblem, CycleSettings
 
 
 class FoldSystem:

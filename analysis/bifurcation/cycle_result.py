@@ -1,0 +1,161 @@
+"""The result of a limit-cycle continuation: :class:`CycleBranch` (the points, their Floquet
+multipliers and stability, save/load as NetCDF, plot) and its :class:`SpecialPoint` s (Hopf
+ends, LPC, PD and NS points located on the branch). Built by :mod:`.cycles`."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import continuation as cont
+
+#: kinds of special points on a cycle branch
+SPECIAL_KINDS = ("hopf", "LPC", "PD", "NS")
+
+
+@dataclass
+class SpecialPoint:
+    """A located point of a cycle branch: kind in SPECIAL_KINDS, parameter, period, amps."""
+
+    kind: str
+    index: int  # the branch point before it
+    parameter: float
+    period: float
+    amplitudes: list[float]
+    multipliers: list[complex] = field(default_factory=list)
+    located: bool = True
+    u: np.ndarray | None = field(default=None, repr=False)  # the cycle (not saved)
+
+
+@dataclass
+class CycleBranch:
+    """One continued branch of limit cycles (SI units; arrays over the m points).
+
+    parameter [m] of ``free``; period [m] s; amplitudes [m, n] (half peak-to-peak of each
+    state); multipliers [m, n] (complex, trivial one first); n_unstable [m] (multipliers
+    outside the unit circle besides the trivial one); stable [m]; iterations [m] (Newton);
+    profiles [m, nodes, n] node values and mesh [ntst+1] (a restart point);
+    trivial_error [m] = |mu_trivial - 1| (discretization check).
+    """
+
+    model: str
+    model_hash: str
+    free: str
+    state_names: list[str]
+    parameter: np.ndarray
+    period: np.ndarray
+    amplitudes: np.ndarray
+    multipliers: np.ndarray
+    n_unstable: np.ndarray
+    iterations: np.ndarray
+    trivial_error: np.ndarray
+    profiles: np.ndarray
+    mesh: np.ndarray
+    ncol: int
+    status: str
+    message: str
+    start: str
+    params: dict[str, float] = field(default_factory=dict)
+    special: list[SpecialPoint] = field(default_factory=list)
+    elapsed: float = 0.0
+
+    @property
+    def stable(self) -> np.ndarray:
+        return self.n_unstable == 0
+
+    @property
+    def failed(self) -> bool:
+        return self.status in cont.FAILED
+
+    @property
+    def last_good(self) -> dict:
+        """The last converged cycle: parameter, period and amplitudes by state."""
+        return {self.free: float(self.parameter[-1]), "period": float(self.period[-1]),
+                **{n: float(a) for n, a in zip(self.state_names, self.amplitudes[-1], strict=True)}}
+
+    def amplitude(self, state: str) -> np.ndarray:
+        return self.amplitudes[:, self.state_names.index(state)]
+
+    def __len__(self) -> int:
+        return len(self.parameter)
+
+    def summary(self) -> str:
+        lines = [f"{self.model}: {len(self)} cycles, {self.free} in [{self.parameter.min():.6g}, "
+                 f"{self.parameter.max():.6g}], start {self.start}, status {self.status}"
+                 + (f" ({self.message})" if self.message else "")]
+        shown = [n for n in self.state_names if n in ("psi", "delta")] or self.state_names
+        for sp_ in self.special:
+            amp = ", ".join(f"{n} {a:.4g}" for n, a in zip(self.state_names, sp_.amplitudes,
+                                                            strict=True) if n in shown)
+            lines.append(f"  {sp_.kind:4s} at {self.free} = {sp_.parameter:.8g}, T = "
+                         f"{sp_.period:.6g} s, {amp}" + ("" if sp_.located else " (not located)"))
+        lg = self.last_good
+        lines.append(f"  last good point: {self.free} = {lg[self.free]:.8g}, T = {lg['period']:.6g} s")
+        return "\n".join(lines)
+
+    # --- files -------------------------------------------------------------------------
+    def to_dataset(self):
+        import xarray as xr
+
+        mu = self.multipliers
+        data = {
+            "parameter": ("point", self.parameter, {"long_name": self.free}),
+            "period": ("point", self.period, {"units": "s"}),
+            "amplitude": (("point", "state"), self.amplitudes),
+            "multiplier_real": (("point", "multiplier"), mu.real),
+            "multiplier_imag": (("point", "multiplier"), mu.imag),
+            "n_unstable": ("point", self.n_unstable.astype(np.int64)),
+            "iterations": ("point", self.iterations.astype(np.int64)),
+            "trivial_error": ("point", self.trivial_error),
+            "profile": (("point", "node", "state"), self.profiles),
+            "mesh": ("mesh_point", self.mesh),
+        }
+        attrs = {"model": self.model, "model_hash": self.model_hash, "free": self.free,
+                 "ncol": self.ncol, "status": self.status, "message": self.message,
+                 "start": self.start, "elapsed": self.elapsed,
+                 "special": json.dumps([_special_json(s) for s in self.special]),
+                 **{f"p_{k}": float(v) for k, v in self.params.items()}}
+        return xr.Dataset(data, coords={"state": self.state_names}, attrs=attrs)
+
+    def save(self, path: str | Path) -> Path:
+        """NetCDF (``.nc``) with the model hash and parameters as attributes."""
+        path = Path(path)
+        if path.suffix != ".nc":
+            raise ValueError(f"cycle branch path {path}: suffix must be .nc")
+        self.to_dataset().to_netcdf(path, engine="h5netcdf")
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> CycleBranch:
+        import xarray as xr
+
+        with xr.open_dataset(path, engine="h5netcdf") as ds:
+            ds = ds.load()
+        a = ds.attrs
+        special = [SpecialPoint(s["kind"], s["index"], s["parameter"], s["period"],
+                                s["amplitudes"], [complex(*m) for m in s["multipliers"]],
+                                s["located"]) for s in json.loads(a["special"])]
+        return cls(a["model"], a["model_hash"], a["free"], [str(s) for s in ds["state"].values],
+                   ds["parameter"].values, ds["period"].values, ds["amplitude"].values,
+                   ds["multiplier_real"].values + 1j * ds["multiplier_imag"].values,
+                   ds["n_unstable"].values, ds["iterations"].values, ds["trivial_error"].values,
+                   ds["profile"].values, ds["mesh"].values, int(a["ncol"]), a["status"],
+                   a["message"], a["start"],
+                   {k[2:]: float(v) for k, v in a.items() if k.startswith("p_")}, special,
+                   float(a["elapsed"]))
+
+    def plot(self, path: str | Path | None = None, states=("psi", "delta"), overlay=None):
+        """Bifurcation diagram (:func:`..figures.bifurcation_figures.plot_cycle_branches`)."""
+        from ..figures.bifurcation_figures import plot_cycle_branches
+
+        return plot_cycle_branches([self], path, states=states, overlay=overlay)
+
+
+def _special_json(s: SpecialPoint) -> dict:
+    return {"kind": s.kind, "index": s.index, "parameter": s.parameter, "period": s.period,
+            "amplitudes": list(map(float, s.amplitudes)),
+            "multipliers": [[float(m.real), float(m.imag)] for m in s.multipliers],
+            "located": s.located}
