@@ -90,6 +90,7 @@ class ManifestEntry:
     c_bytes: int = 0
     notes: str = ""
     state_descriptions: list[str] = field(default_factory=list)  # meaning of each state
+    output_descriptions: list[str] = field(default_factory=list)  # meaning of each output
     switching_names: list[str] = field(default_factory=list)
     action: str = ""  # what the last ensure_built did: built / up-to-date
 
@@ -291,15 +292,24 @@ def _ensure_model_file(name: str, force: bool, root: Path) -> ManifestEntry:
     return _ensure_symbolic(sym, fp, time.perf_counter() - t0, force, folder)
 
 
+def _descriptions(sym) -> tuple[list[str], list[str]]:
+    """(meaning of each state, of each output; "" where the model gives none)."""
+    return ([s.description for s in sym.state_info],
+            [sym.output_descriptions.get(k, "") for k in sym.output_names])
+
+
 def _ensure_symbolic(sym, fp: str, derive_s: float, force: bool, root: Path) -> ManifestEntry:
     entry = read_manifest(sym.name, root)
     h = content_hash(sym)
     try:
         if not force and _up_to_date(entry, None, h):
-            descriptions = [s.description for s in sym.state_info]
-            if (fp and entry.source_fingerprint != fp) or entry.state_descriptions != descriptions:
+            states, outputs = _descriptions(sym)
+            if ((fp and entry.source_fingerprint != fp) or entry.state_descriptions != states
+                    or entry.output_descriptions != outputs):
                 entry.source_fingerprint = fp or entry.source_fingerprint  # e.g. a comment edit
-                entry.state_descriptions = descriptions  # manifests written before the field
+                # descriptions are not in the generated code: edited ones, or manifests written
+                # before the fields, are updated without a rebuild
+                entry.state_descriptions, entry.output_descriptions = states, outputs
                 entry.write(root / sym.name / MANIFEST)
             entry.action = "up-to-date"
             return entry
@@ -418,7 +428,8 @@ def _build(sym, hash_: str, fingerprint: str, root: Path, derive_s: float) -> Ma
                    "compile": t3 - t2},
         c_bytes=sum((outdir / c_name).stat().st_size for c_name in parts),
         notes=sym.notes,
-        state_descriptions=[s.description for s in sym.state_info],
+        state_descriptions=_descriptions(sym)[0],
+        output_descriptions=_descriptions(sym)[1],
         switching_names=list(sym.switching),
     )
     entry.write(outdir / MANIFEST)

@@ -48,5 +48,6 @@ def build() -> SymbolicModel:
         forcing=A * sp.Matrix(x),
         outputs={"e_eff": effective_caster(p["e"], p["R"], p["phi"])},
         output_units={"e_eff": "m"},
+        output_descriptions={"e_eff": "effective (ground) caster length"},
         notes="Linear: the Jacobian is A for every state.",
     )

@@ -80,5 +80,8 @@ def build(name: str = "nonlinear5", description: str = "", restoring_force=None)
         outputs={"e_eff": e_eff, "lg": p["lg0"] + 0 * q_psi,
                  "delta_star": p["lg0"] * q_del},
         output_units={"e_eff": "m", "lg": "m", "delta_star": "m"},
+        output_descriptions={"e_eff": "effective (ground) caster length",
+                             "lg": "gear length (constant in the 5th-order model)",
+                             "delta_star": "lateral displacement of the gear's lower end, lg delta"},
         notes="Straight rolling (x = 0) is an equilibrium for every V, Fz.",
     )

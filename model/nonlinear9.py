@@ -325,6 +325,22 @@ def _build(friction: bool, airframe: bool = True) -> SymbolicModel:
              "tyre_deflection": "m", "F_tyre": "N", "gas_margin": "-", "F_gas": "N",
              "F_orifice": "N", "F_topout": "N", "N_bearing": "N", "T_CLM": "N m", "F_axial": "N",
              "friction_power": "W"}
+    descriptions = {
+        "lg": "gear length from the attachment P_T down the strut axis to the ground",
+        "delta_star": "lateral displacement of the gear's lower end by strut bending, lg delta",
+        "beta_star": "longitudinal displacement of the gear's lower end by strut bending, lg beta",
+        "e_eff": "effective (ground) caster length",
+        "tyre_deflection": "vertical tyre deflection",
+        "F_tyre": "vertical tyre force",
+        "gas_margin": "1 - eta / eta_m: the gas spring's distance from its singularity (0: bottomed)",
+        "F_gas": "gas spring force of the shock absorber",
+        "F_orifice": "orifice (quadratic) damping force of the shock absorber",
+        "F_topout": "force of the top-out stop (strut fully extended)",
+        "N_bearing": "total normal force on the two strut bearings",
+        "T_CLM": "Coulomb friction torque about the strut axis (eqs. 11-16)",
+        "F_axial": "axial Coulomb friction force on the piston (eq. 15)",
+        "friction_power": "power of the Coulomb friction, T_CLM psi_dot + F_axial eta_dot",
+    }
     common = ("The gas spring is singular at eta = eta_m: a simulation must stop when the "
               "output gas_margin = 1 - eta/eta_m reaches 0 (beyond it the RHS is NaN). "
               "Straight rolling (psi = delta = lambda = 0) with the static (beta, eta) is an "
@@ -364,6 +380,7 @@ def _build(friction: bool, airframe: bool = True) -> SymbolicModel:
         forcing=r["forcing"],
         outputs=outputs,
         output_units=units,
+        output_descriptions=descriptions,
         equilibrium_guess=_equilibrium_guess(r),
         notes=notes,
         switching=switching,

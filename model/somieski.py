@@ -72,6 +72,8 @@ def build() -> SymbolicModel:
         forcing=equations(x, p),
         outputs={"alpha": x[2] / p["sigma"], "F_y": F_y, "M_z": M_z},
         output_units={"alpha": "rad", "F_y": "N", "M_z": "N m"},
+        output_descriptions={"alpha": "tyre slip angle, y / sigma", "F_y": "lateral tyre force",
+                             "M_z": "self-aligning moment of the tyre"},
         default_parameter_set="somieski1997",
         notes="Linear; straight rolling x = 0 is an equilibrium for every V, Fz.",
     )

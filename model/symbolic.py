@@ -31,7 +31,9 @@ class SymbolicModel:
     """A model ready for code generation: ``mass * x_dot = forcing``.
 
     ``outputs`` are named algebraic expressions y(x, p) (e.g. gear length, friction
-    torque) evaluated by the generated ``out`` function. ``equilibrium_guess`` is a
+    torque) evaluated by the generated ``out`` function; ``output_units`` and
+    ``output_descriptions`` (what each one is, for files and plots; not part of the generated
+    code) name their SI units and meanings. ``equilibrium_guess`` is a
     start point for the straight-rolling equilibrium solve (expressions in p).
 
     ``switching`` declares the model's switching outputs: name -> ``(s, w)``, expressions in
@@ -52,6 +54,7 @@ class SymbolicModel:
     forcing: sp.Matrix
     outputs: Mapping[str, sp.Expr] = field(default_factory=dict)
     output_units: Mapping[str, str] = field(default_factory=dict)
+    output_descriptions: Mapping[str, str] = field(default_factory=dict)
     equilibrium_guess: sp.Matrix | None = None
     default_parameter_set: str = "seed-table1"
     notes: str = ""
@@ -81,6 +84,10 @@ class SymbolicModel:
                 raise ValueError(f"{self.name}: {label} has undeclared symbols {sorted(map(str, stray))} "
                                  f"(declared: the states {[str(s) for s in self.states]} and the "
                                  f"parameters in `params`)")
+        stray = sorted(set(self.output_descriptions) - set(self.outputs))
+        if stray:
+            raise ValueError(f"{self.name}: output_descriptions of {stray}, which are not outputs "
+                             f"(outputs: {list(self.outputs)})")
         for label, pair in self.switching.items():
             if len(pair) != 2:
                 raise ValueError(f"{self.name}: switching output {label!r} must be (s, w), got {pair!r}")

@@ -56,6 +56,17 @@ def test_history_file_attributes(tmp_path, compiled):
     assert ds.attrs["p_V"] == 40.0 and ds.attrs["p_Fz"] == 6e4 and ds.attrs["status"] == "ok"
     assert ds["psi"].attrs["units"] == "rad" and ds["time"].attrs["units"] == "s"
     assert ds["psi"].attrs["long_name"] == "torsion of the strut end about the strut axis"
+    assert ds["out_e_eff"].attrs["long_name"] == "effective (ground) caster length"
+    assert "sim_start = 'paper'" in ds["time"].attrs["comment"]
+
+
+def test_every_output_of_the_registered_models_says_what_it_is():
+    from nlgshimmy.model import REGISTRY, get_model
+
+    for name in REGISTRY:
+        sm = get_model(name)
+        missing = [k for k in sm.outputs if not sm.output_descriptions.get(k)]
+        assert not missing, (name, missing)
 
 
 def test_old_map_files_still_load(tmp_path):

@@ -52,6 +52,7 @@ class SimulationResult:
     model_hash: str = ""
     family: str = ""
     state_descriptions: list[str] = field(default_factory=list)
+    output_descriptions: list[str] = field(default_factory=list)
     inputs: object | None = None  # the InputSchedule of a run with time-varying inputs
 
     def input_values(self) -> dict[str, np.ndarray]:
@@ -108,8 +109,11 @@ class SimulationResult:
                            strict=True))
         data = {n: ("time", self.x[i], attrs_of(n, meaning[n] or f"state {n}", f"state {n} of model "
                                                 f"{self.model}")) for i, n in enumerate(self.state_names)}
-        data.update({f"out_{n}": ("time", self.y[i], attrs_of(n, f"output {n}", f"output {n} of model "
-                                                              f"{self.model}, a function of the state"))
+        said = dict(zip(self.output_names, _pad(self.output_descriptions, len(self.output_names)),
+                        strict=True))
+        data.update({f"out_{n}": ("time", self.y[i], attrs_of(n, said[n] or f"output {n}",
+                                                              f"output {n} of model {self.model}, a "
+                                                              f"function of the state"))
                      for i, n in enumerate(self.output_names)})
         for n, v in self.input_values().items():  # time-varying inputs (piecewise-linear schedule)
             a = {"long_name": f"input {n}", "comment": f"parameter {n} following the input schedule "
@@ -122,8 +126,12 @@ class SimulationResult:
         attrs.update({"status": self.status, "t_stop": self.t_stop, "window_start": self.window_start,
                       "message": self.message, "integrator": self.integrator})
         attrs.update({f"n_{k}": int(v) for k, v in self.counters.items()})  # the integrator's work
-        time_attrs = {"long_name": "time", "units": "s", "comment": "simulated time from the start "
-                      "(t = 0: static equilibrium with psi = sim_psi0)"}
+        start = ("the initial state" if self.options is None
+                 else f"the start sim_start = {self.options.start!r}")
+        time_attrs = {"long_name": "time", "units": "s", "comment": f"simulated time from {start} "
+                      "(docs/simulation.md: 'paper' for a model with a stroke is the strut extended on its "
+                      "top-out stop and the inputs applied as steps; otherwise the static equilibrium), "
+                      "with psi(0) = sim_psi0"}
         return xr.Dataset(data, coords={"time": ("time", self.t, time_attrs)}, attrs=attrs)
 
     def save(self, path: str | Path) -> Path:

@@ -519,13 +519,14 @@ def _not_started(model: CompiledModel, p: np.ndarray, opts: SimulationOptions, w
 
 
 def _model_info(model: CompiledModel) -> dict[str, list[str]]:
-    """state_units / output_units / state_descriptions (from its manifest), model_hash and
-    family of a compiled model."""
+    """state_units / output_units / state and output descriptions (from its manifest),
+    model_hash and family of a compiled model."""
     entry = getattr(model, "entry", None)
     return {"state_units": list(getattr(model, "state_units", [])),
             "output_units": list(getattr(entry, "output_units", []) or []),
             "model_hash": getattr(model, "hash", ""), "family": getattr(model, "family", ""),
-            "state_descriptions": list(getattr(entry, "state_descriptions", []) or [])}
+            "state_descriptions": list(getattr(entry, "state_descriptions", []) or []),
+            "output_descriptions": list(getattr(entry, "output_descriptions", []) or [])}
 
 
 def _first_line(exc: Exception) -> str:
