@@ -161,10 +161,9 @@ class StabilityAtlas:
 
     @classmethod
     def load(cls, path: str | Path) -> StabilityAtlas:
-        import xarray as xr
+        from ..nonlinear.file_attrs import read_dataset
 
-        with xr.open_dataset(path, engine="h5netcdf") as ds:
-            ds = ds.load()
+        ds = read_dataset(path)
         a = ds.attrs
 
         def arrays(items):

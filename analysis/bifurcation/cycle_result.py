@@ -130,10 +130,9 @@ class CycleBranch:
 
     @classmethod
     def load(cls, path: str | Path) -> CycleBranch:
-        import xarray as xr
+        from ..nonlinear.file_attrs import read_dataset
 
-        with xr.open_dataset(path, engine="h5netcdf") as ds:
-            ds = ds.load()
+        ds = read_dataset(path)
         a = ds.attrs
         special = [SpecialPoint(s["kind"], s["index"], s["parameter"], s["period"],
                                 s["amplitudes"], [complex(*m) for m in s["multipliers"]],

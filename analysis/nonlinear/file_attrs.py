@@ -25,6 +25,15 @@ CONVENTIONS = "CF-1.10"
 LEGACY_KEYS = {"sim": "simulation_options", "metric": "metric_options", "version": "versions"}
 
 
+def read_dataset(path):
+    """The whole NetCDF file at ``path`` (h5netcdf) as an in-memory xarray Dataset; the file
+    is closed again (so it can be replaced while the result is used)."""
+    import xarray as xr
+
+    with xr.open_dataset(path, engine="h5netcdf") as ds:
+        return ds.load()
+
+
 def _attr_value(value):
     """A NetCDF attribute value: numbers as float/int, booleans as 0/1, None/NaN as NaN, text."""
     if isinstance(value, bool | np.bool_):

@@ -406,10 +406,9 @@ class ShimmyMap:
 
     @classmethod
     def load(cls, path: str | Path) -> ShimmyMap:
-        import xarray as xr
+        from .file_attrs import read_dataset
 
-        with xr.open_dataset(path, engine="h5netcdf") as ds:
-            return cls(ds.load())
+        return cls(read_dataset(path))
 
     def save(self, path: str | Path) -> Path:
         path = Path(path)
