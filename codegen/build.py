@@ -407,6 +407,7 @@ def _build(sym, hash_: str, fingerprint: str, root: Path, derive_s: float) -> Ma
                 old.unlink()
             except OSError:
                 pass
+    states, outputs = _descriptions(sym)
     entry = ManifestEntry(
         model=sym.name,
         hash=hash_,
@@ -428,8 +429,8 @@ def _build(sym, hash_: str, fingerprint: str, root: Path, derive_s: float) -> Ma
                    "compile": t3 - t2},
         c_bytes=sum((outdir / c_name).stat().st_size for c_name in parts),
         notes=sym.notes,
-        state_descriptions=_descriptions(sym)[0],
-        output_descriptions=_descriptions(sym)[1],
+        state_descriptions=states,
+        output_descriptions=outputs,
         switching_names=list(sym.switching),
     )
     entry.write(outdir / MANIFEST)

@@ -53,10 +53,11 @@ def _translate_with_cse(tr: Translator, exprs: list[sp.Expr]) -> list[ca.SX]:
     return [tr(e) for e in reduced]
 
 
-def hoist_parameter_terms(exprs: list[sp.Expr], params) -> tuple[list[sp.Expr], list[sp.Expr]]:
-    """(exprs with every maximal parameter-only subexpression replaced by a symbol q_k, [the
-    subexpressions q_k in order]; a bare parameter is one too). E.g. sin(phi) or the tyre deflection under Fz:
-    computed once per run instead of at every right-hand-side call."""
+def hoist_parameter_terms(exprs: list[sp.Expr], params) -> tuple[list[sp.Expr], dict[sp.Expr, sp.Symbol]]:
+    """(exprs with every maximal parameter-only subexpression replaced by a symbol q_k, {the
+    subexpression: its symbol q_k}, in order; a bare parameter is one too). E.g. sin(phi) or
+    the tyre deflection under Fz: computed once per run instead of at every right-hand-side
+    call."""
     pset = set(params)
     table: dict[sp.Basic, sp.Symbol] = {}
     done: dict[sp.Basic, sp.Basic] = {}
@@ -82,24 +83,28 @@ def hoist_parameter_terms(exprs: list[sp.Expr], params) -> tuple[list[sp.Expr], 
                 stack.append((node, True))
                 stack.extend((a, False) for a in node.args if a not in done)
         out.append(done[sp.sympify(expr)])
-    return out, list(table)
+    return out, table
 
 
 def _hoisted_rhs(model: SymbolicModel, x: ca.SX, p: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
     """(q(p) [nq], q symbols [nq], rhs(x, q)): f with its parameter-only terms precomputed."""
-    n = len(model.states)
-    hoisted, terms = hoist_parameter_terms(list(model.mass) + list(model.forcing), model.params)
-    q_syms = [sp.Symbol(f"_q{k}", real=True) for k in range(len(terms))]
-    q = ca.SX.sym("q", len(terms))
+    hoisted, table = hoist_parameter_terms(list(model.mass) + list(model.forcing), model.params)
+    q = ca.SX.sym("q", len(table))
     tr = Translator({**{s: x[i] for i, s in enumerate(model.states)},
-                     **{s: q[k] for k, s in enumerate(q_syms)}})
-    translated = _translate_with_cse(tr, hoisted)
-    M = ca.reshape(ca.vertcat(*translated[: n * n]), n, n).T
-    F = ca.vertcat(*translated[n * n:])
-    rhs = F / ca.diag(M) if model.mass.is_diagonal() else ca.solve(M, F)
+                     **{s: q[k] for k, s in enumerate(table.values())}})
+    rhs = _solved(model, _translate_with_cse(tr, hoisted))
     p_only = Translator({s: p[i] for i, s in enumerate(model.params)})
-    q_of_p = ca.vertcat(*_translate_with_cse(p_only, terms)) if terms else ca.SX(0, 1)
+    q_of_p = ca.vertcat(*_translate_with_cse(p_only, list(table))) if table else ca.SX(0, 1)
     return q_of_p, q, rhs
+
+
+def _solved(model: SymbolicModel, translated: list[ca.SX]) -> ca.SX:
+    """x_dot = M^-1 F from the translated entries of M (row-major, sympy's order) followed by
+    those of F (any further entries are ignored)."""
+    n = len(model.states)
+    M = ca.reshape(ca.vertcat(*translated[: n * n]), n, n).T  # sympy is row-major
+    F = ca.vertcat(*translated[n * n: n * n + n])
+    return F / ca.diag(M) if model.mass.is_diagonal() else ca.solve(M, F)
 
 
 def casadi_functions(model: SymbolicModel) -> dict[str, ca.Function]:
@@ -117,11 +122,8 @@ def casadi_functions(model: SymbolicModel) -> dict[str, ca.Function]:
     n_sw = len(model.switching)
     sw_sx = translated[len(translated) - 2 * n_sw:] if n_sw else []
     translated = translated[: len(translated) - 2 * n_sw]
-    M = ca.reshape(ca.vertcat(*translated[: n * n]), n, n).T  # sympy is row-major
-    F = ca.vertcat(*translated[n * n: n * n + n])
+    rhs = _solved(model, translated)
     y = ca.vertcat(*translated[n * n + n:]) if out_exprs else ca.SX(0, 1)
-    diagonal = model.mass.is_diagonal()
-    rhs = F / ca.diag(M) if diagonal else ca.solve(M, F)
     jx = ca.jacobian(rhs, x)
     jp = ca.jacobian(rhs, p)
     jxp = ca.jacobian(ca.vec(jx), p)

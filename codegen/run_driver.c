@@ -42,12 +42,10 @@ extern const casadi_int *q_sparsity_out(casadi_int);
 extern int f_q(const casadi_real **, casadi_real **, casadi_int *, casadi_real *, int);
 extern int f_q_work(casadi_int *, casadi_int *, casadi_int *, casadi_int *);
 
-/* status codes (Python: STATUSES) and reasons (Python builds the messages) */
+/* status codes (Python: history.STATUSES) and reasons (Python: run_driver.REASONS, in this order) */
 enum { ST_OK = 0, ST_DIVERGED = 1, ST_FAILED = 2, ST_STATE_LIMIT = 3 };
 enum { R_NONE = 0, R_NONFINITE = 1, R_STATE_DIVERGED = 2, R_STATE_LIMIT = 3, R_OUTPUT_LIMIT = 4,
        R_MAX_STEPS = 5, R_STEP_UNDERFLOW = 6, R_NO_MEMORY = 7, R_BAD_INPUT = 8 };
-
-#define NLG_RUN_VERSION 1
 
 typedef struct {
   /* sizes */
@@ -93,7 +91,6 @@ typedef struct {
   double value;
 } nlg_run_t;
 
-int nlg_run_version(void) { return NLG_RUN_VERSION; }
 long nlg_run_struct_size(void) { return (long)sizeof(nlg_run_t); }
 
 /* one generated function with its own work arrays (per run: re-entrant) */
@@ -276,7 +273,7 @@ static int near_limits(const nlg_run_t *r, const double *x) {
 }
 
 /* write the samples inside (t, t + h]; returns a status (limits on states and outputs) */
-static int write_samples(ctx_t *c, const dense_t *d, double *xs) {
+static int write_samples(ctx_t *c, const dense_t *d) {
   nlg_run_t *r = c->r;
   int n = r->n;
   double t1 = d->t + d->h;
@@ -307,7 +304,6 @@ static int write_samples(ctx_t *c, const dense_t *d, double *xs) {
     }
     r->n_samples_done++;
   }
-  (void)xs;
   return ST_OK;
 }
 
@@ -452,7 +448,7 @@ int nlg_run(nlg_run_t *r, const double *x0, const double *p) {
   }
   double *y = mem, *y1 = y + nd, *ys = y1 + nd, *k1 = ys + nd, *k2 = k1 + nd, *k3 = k2 + nd, *k4 = k3 + nd;
   double *k5 = k4 + nd, *k6 = k5 + nd, *k7 = k6 + nd, *er = k7 + nd, *dc = er + nd; /* dc: 5 n */
-  double *xt = dc + 5 * nd, *vt = xt + nd, *tmp = vt + nd, *f1 = tmp + nd, *f2 = f1 + nd;
+  double *xt = dc + 5 * nd, *vt = xt + nd, *f1 = vt + nd, *f2 = f1 + nd;
   double *ft = f2 + nd, *pw = ft + nd;  /* ft: df/dt under a schedule (Rosenbrock) */
   double *sb0 = pw + r->np, *sb1 = sb0 + 3 * (nsw > 0 ? nsw : 1), *sbt = sb1 + 3 * (nsw > 0 ? nsw : 1);
   double *J = sbt + 3 * (nsw > 0 ? nsw : 1), *W = J + nd * nd;
@@ -475,7 +471,7 @@ int nlg_run(nlg_run_t *r, const double *x0, const double *p) {
   if (r->n_samples > 0 && r->t_samples[0] <= t) {
     d.kind = 0; d.t = t; d.h = 0;
     for (i = 0; i < n; i++) { dc[i] = y[i]; dc[nd + i] = dc[2 * nd + i] = dc[3 * nd + i] = dc[4 * nd + i] = 0; }
-    st = write_samples(&c, &d, tmp);
+    st = write_samples(&c, &d);
     if (st != ST_OK) goto done;
   }
   if (rhs(&c, t, y, k1)) { st = ST_FAILED; r->reason = R_NONFINITE; r->which = -3; goto done; }
@@ -600,20 +596,13 @@ int nlg_run(nlg_run_t *r, const double *x0, const double *p) {
     if (errn <= 1.0) {
       /* accepted by the error test: dense output, layer check, samples, extrema */
       d.t = t; d.h = h;
-      if (!stiff) {
-        d.kind = 0;
-        for (i = 0; i < n; i++) {
-          double ydiff = y1[i] - y[i], bspl = h * k1[i] - ydiff;
-          dc[i] = y[i]; dc[nd + i] = ydiff; dc[2 * nd + i] = bspl; dc[3 * nd + i] = -h * k7[i] + ydiff - bspl;
-          dc[4 * nd + i] = h * (D1 * k1[i] + D3 * k3[i] + D4 * k4[i] + D5 * k5[i] + D6 * k6[i] + D7 * k7[i]);
-        }
-      } else {
-        d.kind = 1;
-        for (i = 0; i < n; i++) {
-          double ydiff = y1[i] - y[i], bspl = h * k1[i] - ydiff;
-          dc[i] = y[i]; dc[nd + i] = ydiff; dc[2 * nd + i] = bspl; dc[3 * nd + i] = -h * k7[i] + ydiff - bspl;
-          dc[4 * nd + i] = 0;
-        }
+      /* r1..r4 from (y, h f(y), y1, h f(y1)); r5 = 0 (the cubic Hermite) for the Rosenbrock pair */
+      d.kind = stiff;
+      for (i = 0; i < n; i++) {
+        double ydiff = y1[i] - y[i], bspl = h * k1[i] - ydiff;
+        dc[i] = y[i]; dc[nd + i] = ydiff; dc[2 * nd + i] = bspl; dc[3 * nd + i] = -h * k7[i] + ydiff - bspl;
+        dc[4 * nd + i] = stiff ? 0.0
+                               : h * (D1 * k1[i] + D3 * k3[i] + D4 * k4[i] + D5 * k5[i] + D6 * k6[i] + D7 * k7[i]);
       }
       if (use_layers) {
         switching(&c, t + h, y1, k7, sb1);
@@ -645,7 +634,7 @@ int nlg_run(nlg_run_t *r, const double *x0, const double *p) {
           }
         }
       }
-      st = write_samples(&c, &d, tmp);
+      st = write_samples(&c, &d);
       if (st == ST_OK) record_extrema(r, &d);
       /* stiffness test on the explicit step (Hairer): h |lambda| from k7 - k6 over y1 - ys */
       if (!stiff && r->stiff_mode == 1) {

@@ -25,6 +25,9 @@ _I = ctypes.POINTER(ctypes.c_int)
 _L = ctypes.POINTER(ctypes.c_long)
 
 STIFF_MODES = {"explicit": 0, "auto": 1, "implicit": 2}
+#: why a run stopped early: C reason code i is REASONS[i] (run_driver.c's R_* enum)
+REASONS = ("none", "nonfinite", "state-diverged", "state-limit", "output-limit", "max-steps",
+           "step-underflow", "no-memory", "bad-input")
 #: counters returned with every run, in this order
 COUNTER_NAMES = ("steps", "f_evals", "rejected", "layer_crossings", "jac_evals", "stiff_steps",
                  "stiff_switches", "layer_rejects", "sw_evals")
@@ -112,7 +115,7 @@ class DriverResult:
     x: np.ndarray                    # [n, k]
     y: np.ndarray                    # [ny, k]
     status: str
-    reason: int
+    reason: str                      # one of REASONS
     which: int
     value: float
     t_stop: float
@@ -168,7 +171,7 @@ def run(model, p: np.ndarray, x0: np.ndarray, s: DriverSettings, inputs=None) ->
     counters = {name: int(getattr(r, name)) for name in COUNTER_NAMES}
     del keep
     return DriverResult(ts[:done].copy(), xs[:done].T.copy(), ys[:done, :ny].T.copy(),
-                        STATUSES[r.status], int(r.reason), int(r.which), float(r.value),
+                        STATUSES[r.status], REASONS[r.reason], int(r.which), float(r.value),
                         float(r.t_stop), counters, extrema)
 
 

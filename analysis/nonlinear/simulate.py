@@ -303,7 +303,7 @@ def check_memory(model: CompiledModel, opts: SimulationOptions,
     ``max_memory`` [B]."""
     need = history_bytes(model, opts)
     if need > max_memory:
-        per_s = history_bytes(model, opts) / opts.t_end
+        per_s = need / opts.t_end
         raise MemoryLimitError(
             f"t_end = {opts.t_end:g} s would keep {need / 1e6:.4g} MB of samples ({opts.record} record: "
             f"{1 + model.n_states + len(model.output_names)} values x 8 B per sample, about "
@@ -480,27 +480,27 @@ def _driver_message(model: CompiledModel, r, opts: SimulationOptions, s) -> str:
         return ""
     lim, names, where = opts.limits, model.state_names, f"at t = {r.t_stop:.6g} s"
     reason = r.reason
-    if reason == 1:
+    if reason == "nonfinite":
         return ("f is not finite at the initial state" if r.which == -3
                 else f"non-finite state or output {where}")
-    if reason == 2:
+    if reason == "state-diverged":
         bound = lim.state_abs_max[names[r.which]]
         return f"|{names[r.which]}| reached {r.value:.3g} > {lim.divergence_factor:g} x {bound:g} {where}"
-    if reason == 3:
+    if reason == "state-limit":
         bound = lim.state_abs_max[names[r.which]]
         return f"|{names[r.which]}| reached {r.value:.3g} > limit {bound:g} {where}"
-    if reason == 4:
+    if reason == "output-limit":
         name = model.output_names[r.which]
         return f"output {name} reached {r.value:.3g} <= {lim.output_min[name]:g} {where}"
-    if reason == 5:
+    if reason == "max-steps":
         return (f"integrator stopped {where}: step limit of {s.max_steps} attempted steps reached "
                 f"(max_steps = {opts.max_steps} per {opts.segment:g} s segment)")
-    if reason == 6:
+    if reason == "step-underflow":
         return (f"integrator stopped {where}: step size underflow (f not finite or the error test "
                 f"failing at every step size)")
-    if reason == 7:
+    if reason == "no-memory":
         return "integrator could not allocate its work memory"
-    return f"integrator stopped {where} (reason code {reason})"
+    return f"integrator stopped {where} ({reason})"
 
 
 def _progress_bar(opts: SimulationOptions, show: bool):
