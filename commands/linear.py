@@ -55,9 +55,8 @@ def parse_interval(text: str, name: str) -> tuple[float, float]:
     return lo, hi
 
 
-def _add_sweep_args(p: argparse.ArgumentParser, model_required: bool = True) -> None:
-    p.add_argument("--model", required=model_required, default=None if model_required else "linear5",
-                   help=MODEL_HELP)
+def _add_sweep_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", required=True, help=MODEL_HELP)
     p.add_argument("--along", default="V", metavar="P1", help="swept parameter")
     p.add_argument("--locate", default="Fz", metavar="P2",
                    help="parameter whose critical value is located")

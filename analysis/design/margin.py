@@ -22,8 +22,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..linear.eigen import jacobian_stack, mode_inertias, mode_label, sorted_eig, sorted_eigvals
-from ..linear.equilibrium import EquilibriumError, equilibrium_stack, solve_equilibrium
+from ..linear.eigen import (
+    jacobian_stack,
+    modal_analysis,
+    mode_inertias,
+    mode_label,
+    sorted_eig,
+    sorted_eigvals,
+)
+from ..linear.equilibrium import equilibrium_stack
 from ..linear.sensitivity import total_jacobian_derivative
 
 
@@ -57,12 +64,10 @@ def point_margins(model, margin, p: np.ndarray, names: Sequence[str] | None = No
     Raises :class:`EquilibriumError` where the model has no equilibrium.
     """
     p = np.asarray(p, dtype=float)
-    x = solve_equilibrium(model, p)
-    lam, V, U = sorted_eig(model.jac_x(x, p))
+    ma = modal_analysis(model, p)
+    x, lam, V, U, labels = ma.x, ma.eigenvalues, ma.right, ma.left, ma.labels
     if counter is not None:
         counter.eig += 1
-    inert = mode_inertias(model, p)
-    labels = [mode_label(V[:, k], model.state_names, inert) for k in range(lam.size)]
     keep = np.array([lab not in exclude_modes for lab in labels], bool)
     q = margin.q(lam)
     dq = None
@@ -104,10 +109,3 @@ def margin_stack(model, margin, P: np.ndarray, exclude_modes: Sequence[str] = ()
         out[row] = q[r][keep].max() if any(keep) else -np.inf
     return out
 
-
-def safe_point_margins(model, margin, p, names=None, exclude_modes=(), counter=None):
-    """:func:`point_margins`, or None where there is no equilibrium."""
-    try:
-        return point_margins(model, margin, p, names, exclude_modes, counter)
-    except EquilibriumError:
-        return None

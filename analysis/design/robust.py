@@ -140,7 +140,7 @@ def worst_case(problem, d: np.ndarray, uncertain: Sequence[Uncertain], n_v: int 
         if found.worst.q <= value(z) + 1e-12 or not new:
             break
         W += new
-    final = es.run(problem.params(d, theta(z)))
+    final = found if rounds else es.run(problem.params(d, theta(z)))  # z is unchanged since found
     return WorstCase(final.worst.q, final.worst.V, final.worst.Fz, theta(z), nominal.worst.q, rounds)
 
 

@@ -117,7 +117,7 @@ class EnvelopeSearch:
 
                 r = minimize_scalar(neg, bounds=(Vs[i - 1], Vs[i + 1]), method="bounded",
                                     options={"xatol": self.xtol * env.v_hi})
-                fz, q = cache.get(r.x, self.line(p, r.x))
+                fz, q = cache[r.x] if r.x in cache else self.line(p, r.x)
                 if q > best.q:
                     best = WorstPoint(float(r.x), fz, q)
             points.append(best)

@@ -19,11 +19,13 @@ from pathlib import Path
 
 import numpy as np
 
-#: model -> the model whose linearization gives its stability margin (same parameter names)
-LINEARIZATION_TWIN = {"coulomb9": "nonlinear9"}
-#: what the margin of a model linearized through its twin means
-TWIN_NOTE = {"coulomb9": "margin of the friction-free nonlinear9 linearization: coulomb9's own "
-                         "(stuck-friction) linearization is not the shimmy boundary"}
+from ..nonlinear.inputs import schedule_params
+
+#: model -> (the model whose linearization gives its stability margin, with the same
+#: parameter names; what such a margin means)
+LINEARIZATION_TWIN = {"coulomb9": ("nonlinear9", "margin of the friction-free nonlinear9 "
+                                   "linearization: coulomb9's own (stuck-friction) linearization "
+                                   "is not the shimmy boundary")}
 
 
 @dataclass
@@ -52,6 +54,8 @@ class MarginTrace:
         """One line: where the margin crosses zero, or its sign throughout, and the unstable time."""
         cross = self.crossings()
         span = f"{self.t[0]:g}-{self.t[-1]:g} s"
+        if not self.ok.any():
+            return f"frozen-input margin ({self.model} linearization): no equilibrium anywhere in {span}"
         if cross:
             where = "crosses zero at t = " + ", ".join(f"{t:.3g}" for t in cross) + " s"
         elif np.all(self.max_real[self.ok] > 0):
@@ -73,9 +77,8 @@ class MarginTrace:
         head = f"# linearized model: {self.model}\n# {self.note}\n" if self.note else \
             f"# linearized model: {self.model}\n"
         table = np.column_stack([self.t, self.max_real, self.frequency_hz, self.ok.astype(float)])
-        np.savetxt(path, table, delimiter=",", header="t [s],max_real [1/s],frequency [Hz],ok",
+        np.savetxt(path, table, delimiter=",", header=head + "t [s],max_real [1/s],frequency [Hz],ok",
                    comments="", fmt="%.10g")
-        path.write_text(head + path.read_text())
         return path
 
     @classmethod
@@ -95,12 +98,12 @@ class MarginTrace:
 
 def linearization_model(model):
     """(model to linearize, note): ``model`` itself, or its friction-free twin (coulomb9)."""
-    twin = LINEARIZATION_TWIN.get(model.name)
-    if twin is None:
+    if model.name not in LINEARIZATION_TWIN:
         return model, ""
     import nlgshimmy
 
-    return nlgshimmy.load(twin), TWIN_NOTE[model.name]
+    twin, note = LINEARIZATION_TWIN[model.name]
+    return nlgshimmy.load(twin), note
 
 
 def margin_along(model, p: Sequence[float], inputs, times: Sequence[float] | None = None,
@@ -115,7 +118,8 @@ def margin_along(model, p: Sequence[float], inputs, times: Sequence[float] | Non
         grid = np.linspace(0.0, t_end, n)
         times = np.union1d(grid, inputs.t[(inputs.t >= 0) & (inputs.t <= t_end)])
     times = np.asarray(times, dtype=float)
-    P = inputs.params_at(model, p, times)  # [np, k] in model's order
+    # the run's parameters (names and ranges checked, airframe mass frozen as in the run)
+    P = inputs.params_at(model, schedule_params(model, np.asarray(p, dtype=float), inputs), times)
     order = [model.param_names.index(name) for name in lin.param_names]
     re = np.full(times.size, np.nan)
     freq = np.full(times.size, np.nan)
