@@ -209,11 +209,11 @@ def _valid(points: dict) -> dict:
 def _fig_external(r: Reproducer, quick: bool) -> None:
     """Fig 5 and Figs 8-10, by the modules that own them (skipped with a note if absent)."""
     try:
-        from .figures.friction_figure import plot_figure5
+        from .figures.friction_figure import FIG5_FILE, plot_figure5
     except ImportError:
         r.add("Fig. 5 (missing)", [], "", "analysis.figures.friction_figure is not installed")
     else:
-        path = plot_figure5(r.out / "fig05_coulomb_torque.png")
+        path = plot_figure5(r.out / FIG5_FILE)
         r.add("Fig. 5: Coulomb torque vs sigma", [Path(path)], "nlgshimmy friction-figure --out DIR",
               "coulomb9 T_CLM output (`--source eq19`: the paper's eq. 19)")
     try:

@@ -26,8 +26,8 @@ V_RANGE = (5.0, 100.0)
 FZ_RANGE = (1e4, 2e5)
 
 
-def timed_map(model, n: int, workers: int, dask: bool = False, sim: SimulationOptions | None = None):
-    plan = plan_map(model, np.linspace(*V_RANGE, n), np.linspace(*FZ_RANGE, n), sim=sim)
+def timed_map(model, n: int, workers: int, dask: bool = False):
+    plan = plan_map(model, np.linspace(*V_RANGE, n), np.linspace(*FZ_RANGE, n))
     t0 = time.perf_counter()
     result = run_map(plan, None, workers=workers, dask_local=dask, progress=False)
     return time.perf_counter() - t0, result

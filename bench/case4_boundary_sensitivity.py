@@ -55,8 +55,10 @@ def onset(task) -> tuple[str, float, float | None, int]:
     name, label, over, V, lo, hi, steps, start = task
     model = nlgshimmy.load(name)
     base = load_parameter_set("seed-table1")
+    if _shimmy(model, base, V, lo, over, start):
+        return label, V, None, 1
     runs = 2
-    if _shimmy(model, base, V, lo, over, start) or not _shimmy(model, base, V, hi, over, start):
+    if not _shimmy(model, base, V, hi, over, start):
         return label, V, None, runs
     for _ in range(steps):
         mid = 0.5 * (lo + hi)

@@ -40,7 +40,7 @@ import time
 from pathlib import Path
 
 from ..cli import UsageError, add_param_args, add_parser, params_from_args
-from .linear import _add_sweep_args, _sweep
+from .linear import _add_sweep_args, _sweep, parse_interval
 
 
 def _cmd_hopf(args: argparse.Namespace) -> int:
@@ -88,16 +88,6 @@ def register(sub) -> None:
     register_cycles(sub)
 
 
-def _pair(text: str, option: str) -> tuple[float, float]:
-    try:
-        a, b = (float(v) for v in text.split(":"))
-    except ValueError:
-        raise UsageError(f"{option} expects lo:hi (two numbers), got {text!r}") from None
-    if not a < b:
-        raise UsageError(f"{option}: empty or inverted range {a:g}:{b:g} (need lo < hi)")
-    return a, b
-
-
 def _positive_int(value: int, option: str, low: int = 1) -> int:
     if value < low:
         raise UsageError(f"{option} must be >= {low}, got {value}")
@@ -120,7 +110,7 @@ def _cmd_cycles(args: argparse.Namespace) -> int:
                          f"are {model.param_names}")
     args.assignments = [*args.assignments, f"{args.free}={args.at}"]
     _, p = params_from_args(args, model)
-    lo, hi = _pair(args.range_, "--range") if args.range_ else (-np.inf, np.inf)
+    lo, hi = parse_interval(args.range_, "--range") if args.range_ else (-np.inf, np.inf)
     if not lo <= args.at <= hi:
         raise UsageError(f"--at {args.at:g} lies outside --range {lo:g}:{hi:g}")
     try:
@@ -191,8 +181,8 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
         if name not in model.param_names:
             raise UsageError(f"model {model.name} has no parameter {name}: the atlas is a (V, Fz) map")
     _, p = params_from_args(args, model)
-    v_range = _pair(args.v_range, "--v-range")
-    fz_range = _pair(args.fz_range, "--fz-range")
+    v_range = parse_interval(args.v_range, "--v-range")
+    fz_range = parse_interval(args.fz_range, "--fz-range")
     if v_range[0] <= 0 or fz_range[0] < 0:
         raise UsageError("--v-range must be > 0 m/s and --fz-range >= 0 N")
     _positive_int(args.slices, "--slices", 2)

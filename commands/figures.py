@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import argparse
 
+from ..analysis.figures.friction_figure import FIG5_FILE
 from ..cli import UsageError, add_parser, output_folder
-
-#: file name of Fig. 5 in an output folder (also used by ``reproduce``)
-FIG5_FILE = "fig05_coulomb_torque.png"
+from .linear import parse_values
 
 
 def _cmd_friction_figure(args: argparse.Namespace) -> int:
@@ -15,11 +14,8 @@ def _cmd_friction_figure(args: argparse.Namespace) -> int:
 
     sigmas = DEFAULT_SIGMAS
     if args.sigmas:
-        try:
-            sigmas = tuple(float(s) for s in args.sigmas.split(",") if s.strip())
-        except ValueError:
-            raise UsageError(f"--sigmas expects comma-separated numbers, got {args.sigmas!r}") from None
-        if not sigmas or any(s < 0 for s in sigmas):
+        sigmas = tuple(parse_values(args.sigmas, "--sigmas"))
+        if any(s < 0 for s in sigmas):
             raise UsageError(f"--sigmas: values must be >= 0 (sigma = eta_dot / (r_p omega Psi)), "
                              f"got {args.sigmas!r}")
     out = output_folder(args.out)

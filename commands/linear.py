@@ -51,7 +51,7 @@ def parse_interval(text: str, name: str) -> tuple[float, float]:
     except ValueError:
         raise UsageError(f"{name} expects lo:hi, got {text!r}") from None
     if not lo < hi:
-        raise UsageError(f"{name}: empty interval {lo:g}:{hi:g} (need lo < hi)")
+        raise UsageError(f"{name}: empty or inverted range {lo:g}:{hi:g} (need lo < hi)")
     return lo, hi
 
 

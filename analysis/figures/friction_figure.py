@@ -21,6 +21,8 @@ from pathlib import Path
 import numpy as np
 
 #: the sigma values drawn by default (the paper's figure shows a family from 0 upward)
+#: file name of Fig. 5 in an output folder (``friction-figure`` and ``reproduce``)
+FIG5_FILE = "fig05_coulomb_torque.png"
 DEFAULT_SIGMAS: tuple[float, ...] = (0.0, 0.1, 0.25, 0.5, 1.0, 2.0, 5.0)
 
 

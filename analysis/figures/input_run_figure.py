@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .axes import unit_label
 from .nonlinear_figures import _finish, _pyplot
 
 
@@ -33,23 +34,22 @@ def plot_input_run(result, margin=None, path: str | Path | None = None, title: s
     """psi, delta, V, Fz against time and the margin below (if given); returns the figure."""
     plt = _pyplot()
     inputs = result.input_values()
-    rows = [("psi", "psi [rad]", result.state("psi")), ("delta", "delta [rad]", result.state("delta"))]
-    if "V" in inputs:
-        rows.append(("V", "V [m/s]", inputs["V"]))
-    if "Fz" in inputs:
-        rows.append(("Fz", "Fz [kN]", inputs["Fz"] / 1e3))
-    rows += [(n, f"{n}", v) for n, v in inputs.items() if n not in ("V", "Fz")]
+    units = result.units()
+    rows = [(f"{n} [{units[n]}]", result.state(n)) for n in ("psi", "delta") if n in result.state_names]
+    order = [n for n in ("V", "Fz") if n in inputs] + [n for n in inputs if n not in ("V", "Fz")]
+    rows += [("Fz [kN]", inputs[n] / 1e3) if n == "Fz" else (unit_label(n), inputs[n]) for n in order]
     n = len(rows) + (margin is not None)
     fig, axes = plt.subplots(n, 1, figsize=(8, 1.6 * n + 0.8), sharex=True, squeeze=False)
     axes = axes[:, 0]
-    for ax, (_, label, y) in zip(axes, rows, strict=False):
+    for ax, (label, y) in zip(axes, rows, strict=False):
         ax.plot(result.t, y, lw=0.6)
         ax.set_ylabel(label, fontsize=8)
         ax.grid(alpha=0.3)
     if margin is not None:
         plot_margin(margin, axes[-1])
+        crossings = margin.crossings()
         for ax in axes:
-            for tc in margin.crossings():
+            for tc in crossings:
                 ax.axvline(tc, color="r", ls="--", lw=0.7)
     axes[-1].set_xlabel("time [s]")
     head = title or f"{result.model} under time-varying inputs: status {result.status}"

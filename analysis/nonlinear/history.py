@@ -14,6 +14,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..figures.axes import param_unit  # the parameter tables only, no matplotlib
+
 #: statuses of a run (also the generated run routine's status codes, in this order)
 STATUSES = ("ok", "diverged", "failed", "state-limit")
 
@@ -118,7 +120,8 @@ class SimulationResult:
         for n, v in self.input_values().items():  # time-varying inputs (piecewise-linear schedule)
             a = {"long_name": f"input {n}", "comment": f"parameter {n} following the input schedule "
                  f"(piecewise-linear between its knots); {sampled}"}
-            data[f"in_{n}"] = ("time", v, {**a, "units": _param_unit(n)} if _param_unit(n) else a)
+            unit = param_unit(n, self.family)
+            data[f"in_{n}"] = ("time", v, {**a, "units": unit} if unit else a)
         params = dict(zip(self.param_names, self.p, strict=True)) if self.p is not None else {}
         attrs = common_attrs(self.model, self.model_hash, self.family, params,
                              asdict(self.options) if self.options is not None else {},
@@ -148,7 +151,7 @@ class SimulationResult:
         elif path.suffix == ".csv":
             units = self.units()
             inputs = self.input_values()
-            units.update({f"in_{n}": _param_unit(n) for n in inputs})
+            units.update({f"in_{n}": param_unit(n, self.family) for n in inputs})
             header = ",".join(f"{n} [{units[n]}]" if units.get(n) else n
                               for n in ["time", *self.state_names, *self.output_names,
                                         *(f"in_{n}" for n in inputs)])
@@ -163,12 +166,6 @@ class SimulationResult:
         from ..figures.nonlinear_figures import plot_time_history
 
         return plot_time_history(self, path, states=states, axes=ax)
-
-
-def _param_unit(name: str) -> str:
-    from ..figures.axes import param_unit  # the parameter tables only, no matplotlib
-
-    return param_unit(name)
 
 
 def _pad(units: list[str], n: int) -> list[str]:

@@ -194,9 +194,6 @@ class InputSchedule:
         except ValueError:
             raise KeyError(f"input schedule has no {name!r}; it has {list(self.names)}") from None
 
-    def is_constant(self) -> bool:
-        return bool(np.all(self.values == self.values[0]))
-
     def check_ranges(self, specs: dict | None, rows: Sequence[int] | None = None,
                      where: str = "") -> None:
         """InputError naming the row (file line, or knot index) of the first value outside its

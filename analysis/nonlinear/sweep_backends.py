@@ -134,14 +134,14 @@ class DaskBackend:
     def __init__(self, address: str | None = None, workers: int = 2, timeout: float = 10.0):
         Client = _quiet_client_class()
         self.address = address
-        try:
-            # not the process-wide default client: a failed or finished map must not leave one
-            # behind (xarray would then take dask locks through it when writing NetCDF)
-            if address:
-                self.client = Client(address, timeout=timeout, set_as_default=False)
-            else:
-                self.client = Client(processes=True, n_workers=workers, threads_per_worker=1,
-                                     dashboard_address=None, set_as_default=False)
+        # not the process-wide default client: a failed or finished map must not leave one
+        # behind (xarray would then take dask locks through it when writing NetCDF)
+        if not address:
+            self.client = Client(processes=True, n_workers=workers, threads_per_worker=1,
+                                 dashboard_address=None, set_as_default=False)
+            return
+        try:  # the errors below are those of a scheduler address
+            self.client = Client(address, timeout=timeout, set_as_default=False)
         except ValueError as exc:  # a malformed address: no port, unknown scheme, ...
             raise SchedulerError(f"--scheduler {address!r} is not a dask scheduler address ({exc}); "
                                  f"expected e.g. tcp://host:8786, or omit --scheduler to run on local "
