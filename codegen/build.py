@@ -275,11 +275,11 @@ def model_file_root(path: Path, root: Path) -> Path:
 
 
 def _ensure_model_file(name: str, force: bool, root: Path) -> ManifestEntry:
-    from ..model.user_file import file_digest, load_model_file, model_file_path
+    from ..model.user_file import load_model_file, model_file_path
 
     path = model_file_path(name)
     folder = model_file_root(path, root)
-    fp = hashlib.sha256(f"{file_digest(path)};{source_fingerprint()}".encode()).hexdigest()
+    fp = hashlib.sha256(f"{_sha256_file(path)};{source_fingerprint()}".encode()).hexdigest()
     if not force:  # no-op fast path: same file bytes and package sources -> no import of the file
         for manifest in sorted(folder.glob(f"*/{MANIFEST}")):
             entry = read_manifest(manifest.parent.name, folder)

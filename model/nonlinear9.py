@@ -45,12 +45,12 @@ PARAMS_NONLINEAR9_CONTACT = PARAMS5 + (
     "Iy", "k_beta", "c_beta", "F0", "eta_m", "n", "c_k", "d", "m_u", "l_u", "tyre_scale",
     "l_b", "b0", "N_eps", "k_topout",
 )
-PARAMS_COULOMB9_CONTACT = PARAMS_NONLINEAR9_CONTACT + ("r_p", "F_s", "mu", "v_eps")
+#: the Coulomb friction's parameters (eqs. 11-16)
+FRICTION_PARAMS = ("r_p", "F_s", "mu", "v_eps")
+PARAMS_COULOMB9_CONTACT = PARAMS_NONLINEAR9_CONTACT + FRICTION_PARAMS
 PARAMS_NONLINEAR9 = PARAMS_NONLINEAR9_CONTACT + ("airframe_mass_ratio", "airframe_mass")
-PARAMS_COULOMB9 = PARAMS_NONLINEAR9 + ("r_p", "F_s", "mu", "v_eps", "axial_friction")
+PARAMS_COULOMB9 = PARAMS_NONLINEAR9 + FRICTION_PARAMS + ("axial_friction",)
 
-#: standard gravity [m/s^2]: the airframe mass is airframe_mass_ratio * Fz / G_N
-G_N = STANDARD_GRAVITY
 
 STATE_INFO_CONTACT = (
     *STATE_INFO5[:4],  # psi, psi_dot, delta, delta_dot as in nonlinear5
@@ -154,7 +154,7 @@ def _derive(friction: bool, airframe: bool = True) -> dict:
             kin.W, r_C, force, moment, p["l_b"], p["b0"] + eta, p["N_eps"])
         Q = gear.generalized_forces(kin, coords, force, moment)
         lam_rate = tyre_rate(kin, lam, p)
-        F_t_out, E_tyre = p["Fz"] + 0 * eta, sp.Integer(0)
+        F_t_out, E_tyre = p["Fz"], sp.Integer(0)
         z_load = r_C.dot(kin.N.z)  # Fz does work on the height of C
     if friction:
         T_clm = shock_absorber.coulomb_torque(psi_dot, eta_dot, N_b, p["mu"], p["F_s"],
@@ -194,7 +194,7 @@ def airframe_mass(p: Mapping[str, sp.Expr]) -> sp.Expr:
     (defaults 0 and 1: the mass whose weight is the nose load of a step run). A mass that
     followed a time-varying Fz would break the momentum balance, so runs with an Fz(t)
     schedule freeze the Fz part (``analysis.nonlinear.inputs.fixed_airframe_mass``)."""
-    return p["airframe_mass"] + p["airframe_mass_ratio"] * p["Fz"] / G_N
+    return p["airframe_mass"] + p["airframe_mass_ratio"] * p["Fz"] / STANDARD_GRAVITY
 
 
 def _tyre_deflection(kin, r_C, d_frozen, zeta, p):

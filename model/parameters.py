@@ -299,7 +299,9 @@ def load_parameter_set(name_or_path: str | Path, _depth: int = 0) -> ParameterSe
             raise ParameterError(f"{path}: base = {base!r} must be a set name or a file path (a string)")
         base_path = Path(base).expanduser()
         beside = path.parent / base_path  # a relative file path: relative to this file's folder
-        if not base_path.is_absolute() and (base_path.suffix == ".toml" or beside.exists()):
+        if base_path.is_absolute():
+            base = str(base_path)  # with ~ expanded
+        elif base_path.suffix == ".toml" or beside.exists():
             base = str(beside)
         base_set = load_parameter_set(base, _depth + 1)
         family = data.get("family", base_set.family)

@@ -78,6 +78,10 @@ class SymbolicModel:
         checked += [(f"output {k!r}", sp.sympify(v)) for k, v in self.outputs.items()]
         if self.equilibrium_guess is not None:
             checked.append(("equilibrium_guess", self.equilibrium_guess))
+        for label, pair in self.switching.items():
+            if len(pair) != 2:
+                raise ValueError(f"{self.name}: switching output {label!r} must be (s, w), got {pair!r}")
+            checked.append((f"switching output {label!r}", sp.Matrix([sp.sympify(e) for e in pair])))
         for label, expr in checked:
             stray = expr.free_symbols - allowed
             if stray:
@@ -88,13 +92,6 @@ class SymbolicModel:
         if stray:
             raise ValueError(f"{self.name}: output_descriptions of {stray}, which are not outputs "
                              f"(outputs: {list(self.outputs)})")
-        for label, pair in self.switching.items():
-            if len(pair) != 2:
-                raise ValueError(f"{self.name}: switching output {label!r} must be (s, w), got {pair!r}")
-            stray = set().union(*(sp.sympify(e).free_symbols for e in pair)) - allowed
-            if stray:
-                raise ValueError(f"{self.name}: switching output {label!r} has undeclared symbols "
-                                 f"{sorted(map(str, stray))}")
         if self.equilibrium_guess is None:
             object.__setattr__(self, "equilibrium_guess", sp.zeros(n, 1))
 

@@ -42,11 +42,6 @@ def model_file_path(name: str) -> Path:
     return path
 
 
-def file_digest(path: Path) -> str:
-    """SHA-256 of the file's bytes."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def _where(path: Path, exc: BaseException) -> str:
     """``FILE, line N`` of the innermost frame of ``exc`` inside the model file (else FILE)."""
     if isinstance(exc, SyntaxError) and exc.filename and Path(exc.filename).resolve() == path:

@@ -20,8 +20,8 @@ def test_small_atlas_regions_follow_the_hopf_curves(compiled, tmp_path):
     assert all(set(c["criticality"]) == {"supercritical"} for c in atlas.hopf_curves)
     assert atlas.fold_curves == [] and not any(s["kind"] == "LPC" for s in atlas.special)
     lab = atlas.labels()
+    crit = stability_boundary(m, atlas.v, p=p, locate_range=(0.0, 2e5)).critical()
     for j, fz in enumerate(atlas.fz):  # stable <=> below the critical Fz at each V
-        crit = stability_boundary(m, atlas.v, p=p, locate_range=(0.0, 2e5)).critical()
         stable = lab[:, j] == "stable"
         assert np.array_equal(stable, fz < crit)
         assert not np.any(lab[:, j] == "not computed")

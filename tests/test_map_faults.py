@@ -198,16 +198,22 @@ def test_a_map_without_workers_says_it_is_waiting(plan, reference, capsys, monke
 
 
 # --- signals: no process left behind ---------------------------------------------------------
+def _stat(stat: Path) -> tuple[str, int] | None:
+    """(state, parent pid) of a /proc/<pid>/stat file, None if the process is gone."""
+    try:
+        fields = stat.read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return fields[0], int(fields[1])
+
+
 def _children(pid: int) -> set[int]:
     """Every live descendant of ``pid`` (from /proc)."""
     parents: dict[int, int] = {}
     for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if fields[0] != "Z":
-            parents[int(stat.parent.name)] = int(fields[1])
+        st = _stat(stat)
+        if st and st[0] != "Z":
+            parents[int(stat.parent.name)] = st[1]
     out, todo = set(), [pid]
     while todo:
         p = todo.pop()
@@ -218,15 +224,7 @@ def _children(pid: int) -> set[int]:
 
 
 def _alive(pids: set[int]) -> set[int]:
-    alive = set()
-    for p in pids:
-        try:
-            state = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()[0]
-        except OSError:
-            continue
-        if state != "Z":
-            alive.add(p)
-    return alive
+    return {p for p in pids if (st := _stat(Path(f"/proc/{p}/stat"))) and st[0] != "Z"}
 
 
 def _start_map(out: Path) -> subprocess.Popen:
@@ -260,15 +258,23 @@ def _gone_within(pids: set[int], seconds: float) -> set[int]:
     return left
 
 
-def test_sigterm_keeps_finished_chunks_and_leaves_no_process(tmp_path):
-    proc = _start_map(tmp_path)
+def _signal_map(out: Path, sig: int) -> tuple[subprocess.Popen, set[int]]:
+    """Start a map, send ``sig`` once a chunk is finished; (the process, its children still
+    alive 20 s later: killed, so none outlives the test)."""
+    proc = _start_map(out)
+    kids: set[int] = set()
     try:
-        kids = _wait_for_chunk(proc, tmp_path)
-        proc.send_signal(signal.SIGTERM)
+        kids = _wait_for_chunk(proc, out)
+        proc.send_signal(sig)
         proc.wait(timeout=60)
     finally:
         proc.kill()
         left = _gone_within(kids, 20)
+    return proc, left
+
+
+def test_sigterm_keeps_finished_chunks_and_leaves_no_process(tmp_path):
+    proc, left = _signal_map(tmp_path, signal.SIGTERM)
     err = (tmp_path.parent / f"{tmp_path.name}.log").read_text()
     assert proc.returncode == 143 and "finished points are kept" in err, err
     assert "Traceback" not in err
@@ -281,13 +287,6 @@ def test_sigterm_keeps_finished_chunks_and_leaves_no_process(tmp_path):
 
 
 def test_sigkill_of_the_map_takes_its_workers_down(tmp_path):
-    proc = _start_map(tmp_path)
-    try:
-        kids = _wait_for_chunk(proc, tmp_path)
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=60)
-    finally:
-        proc.kill()
-        left = _gone_within(kids, 20)
+    proc, left = _signal_map(tmp_path, signal.SIGKILL)
     assert proc.returncode == -9
     assert not left, "pool workers outlived their killed parent"

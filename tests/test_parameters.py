@@ -61,6 +61,17 @@ def test_user_file_with_base(tmp_path):
     assert load_parameter_set(again).values == ps.values
 
 
+def test_base_in_the_home_folder(tmp_path, monkeypatch):
+    """base = "~/..." is expanded (it was passed on unexpanded and reported missing)."""
+    monkeypatch.setenv("HOME", str(tmp_path))
+    (tmp_path / "base.toml").write_text('base = "seed-table1"\n[parameters]\nk_psi = 5e5\n')
+    f = tmp_path / "sub" / "gear.toml"
+    f.parent.mkdir()
+    f.write_text('base = "~/base.toml"\n[parameters]\nc_psi = 9.0\n')
+    ps = load_parameter_set(f)
+    assert ps["k_psi"] == 5e5 and ps["c_psi"] == 9.0
+
+
 @pytest.mark.parametrize("text,match", [
     ("[parameters\nk_psi = 1", "not valid TOML"),
     ('base = "seed-table1"\n[parameters]\nk_psi = "stiff"\n', "'k_psi' = 'stiff' is not a number"),
