@@ -101,7 +101,8 @@ def _cmd_cycles(args: argparse.Namespace) -> int:
 
     from ..analysis.bifurcation.cycles import CycleError, CycleSettings, cycle_branch
     from ..analysis.nonlinear.simulate import SimulationOptions, simulate
-    from .nonlinear import check_no_set_of, output_folder
+    from ..cli import output_folder
+    from .nonlinear import check_no_set_of
 
     check_no_set_of(args.assignments, {args.free: "--at"})
     model = nlgshimmy.load(args.model)
@@ -173,7 +174,8 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
     from ..analysis.bifurcation.atlas import stability_atlas
     from ..analysis.linear.boundary import stability_boundary
     from ..analysis.nonlinear.maps import ShimmyMap
-    from .nonlinear import check_no_set_of, output_folder
+    from ..cli import output_folder
+    from .nonlinear import check_no_set_of
 
     check_no_set_of(args.assignments, {"V": "--v-range", "Fz": "--fz-range"})
     model = nlgshimmy.load(args.model)

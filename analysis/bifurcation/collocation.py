@@ -178,7 +178,6 @@ class CollocationSystem:
         rows.append(row_cont.ravel())
         cols.append(col[(np.arange(N) + 1) % N, 0, :].ravel())
         self._const.append(np.full(N * n, -1.0))
-        n_const = sum(len(c) for c in self._const)
         # ... minus h T f_x(x_ir) blocks, the T and q columns, the phase row
         blk_r = row_coll[:, :, :, None] + 0 * k_idx[None, None, None, :]  # [i, r, k, k']
         blk_c = col[:, 1:, None, :] + 0 * k_idx[None, None, :, None]
@@ -188,8 +187,6 @@ class CollocationSystem:
         self._rows = np.concatenate(rows)
         self._cols = np.concatenate(cols)
         self._const = np.concatenate(self._const)
-        self._n_const = n_const
-        self._rows_per_interval = n * (d + 1)
 
     def _pieces(self, u: np.ndarray, p: np.ndarray):
         X = self.states(u)

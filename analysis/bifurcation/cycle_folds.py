@@ -44,7 +44,6 @@ class FoldSystem:
         self.problem = problem
         self.second = second
         self.i2 = names.index(second)
-        self.n_u = problem.system.size
         problem.set_reference(u_fold)
         A = self._matrix(u_fold, problem.p)
         self.c = _null_vector(A)

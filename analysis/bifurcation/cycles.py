@@ -115,32 +115,30 @@ class CycleProblem:
         self.system: CollocationSystem = make_system(
             model, self.n, self.settings.ntst, self.settings.ncol, self.i_free, mesh)
         self.ref: np.ndarray | None = None
-        self._cache: dict[bytes, tuple] = {}
+        self._jac: dict[bytes, object] = {}       # (u, ref) -> Jacobian; the last few points
+        self._mu: dict[bytes, np.ndarray] = {}    # u -> multipliers (the monodromy has no ref)
 
     # --- the equations -------------------------------------------------------------------
     def residual(self, u: np.ndarray) -> np.ndarray:
         return self.system.residual(u, self.p, self.ref)
 
     def jacobian(self, u: np.ndarray):
-        return self._point(u)[0]
-
-    def _point(self, u: np.ndarray):
         key = np.asarray(u, dtype=float).tobytes() + self.ref.tobytes()
-        if key not in self._cache:
-            if len(self._cache) > 8:
-                self._cache.clear()
-            J = self.system.jacobian(u, self.p, self.ref)
-            self._cache[key] = (J, None)
-        return self._cache[key]
+        if key not in self._jac:
+            if len(self._jac) > 8:
+                self._jac.clear()
+            self._jac[key] = self.system.jacobian(u, self.p, self.ref)
+        return self._jac[key]
 
     def multipliers(self, u: np.ndarray) -> np.ndarray:
-        """Floquet multipliers at u, the trivial one (closest to 1) first."""
-        key = np.asarray(u, dtype=float).tobytes() + self.ref.tobytes()
-        J, mu = self._point(u)
-        if mu is None:
-            mu = floquet_multipliers(self.system, u, self.p)
-            self._cache[key] = (J, mu)
-        return mu
+        """Floquet multipliers at u, the trivial one (closest to 1) first (computed once per
+        point of a branch: the monitors and the branch result share them)."""
+        key = np.asarray(u, dtype=float).tobytes()
+        if key not in self._mu:
+            if len(self._mu) > 1024:
+                self._mu.clear()
+            self._mu[key] = floquet_multipliers(self.system, u, self.p)
+        return self._mu[key]
 
     def set_reference(self, u: np.ndarray) -> None:
         self.ref = np.asarray(u, dtype=float).copy()

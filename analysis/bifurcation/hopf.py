@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ...model.parameters import ParameterError
+from ..linear.boundary import parameter_index
 from ..linear.eigen import mode_inertias, mode_label, sorted_eig
 from ..linear.equilibrium import solve_equilibrium
 from .continuation import NewtonResult, newton
@@ -137,13 +137,6 @@ class HopfPoint:
         return row
 
 
-def param_index(model, name: str) -> int:
-    if name not in model.param_names:
-        raise ParameterError(f"parameter {name!r} does not exist in model {model.name}; its "
-                             f"parameters are {model.param_names}")
-    return model.param_names.index(name)
-
-
 class HopfSystem:
     """The extended system's residual and exact Jacobian in u = (x, q_r, q_i, omega, alphas).
 
@@ -155,7 +148,7 @@ class HopfSystem:
         self.model = model
         self.base = np.array(p, dtype=float)
         self.free = list(free)
-        self.idx = [param_index(model, f) for f in self.free]
+        self.idx = [parameter_index(model, f, "free") for f in self.free]
         self.n = model.n_states
         self.c = np.asarray(c, dtype=complex)
         self.row_scale = np.ones(3 * self.n + 2)
@@ -282,7 +275,7 @@ def refine_hopf(model, p: Sequence[float], free: str, x: np.ndarray | None = Non
     """
     x0, lam, v = start_guess(model, p, x, eigenvalue)
     system = HopfSystem(model, p, [free], v)  # c = v: c^H q = 1 at the start
-    u0 = system.pack(x0, v, lam.imag, [float(np.asarray(p)[param_index(model, free)])])
+    u0 = system.pack(x0, v, lam.imag, [float(np.asarray(p)[parameter_index(model, free, "free")])])
     system.set_row_scale(u0)
     res = newton(system.residual, system.jacobian, u0, tol=tol, max_iter=max_iter,
                  scale=np.maximum(np.abs(u0), 1.0), damped=True)
@@ -307,7 +300,8 @@ def hopf_points_from_boundary(model, boundary, p: Sequence[float] | None = None)
     if boundary.params:
         base = np.array([boundary.params.get(n, v) for n, v in zip(model.param_names, base,
                                                                    strict=True)])
-    ia, il = param_index(model, boundary.along), param_index(model, boundary.locate)
+    ia = parameter_index(model, boundary.along, "along")
+    il = parameter_index(model, boundary.locate, "locate")
     points, notes = [], []
     for c in boundary.crossings:
         where = f"{boundary.along} = {c.along:g}, {boundary.locate} = {c.value:g}"

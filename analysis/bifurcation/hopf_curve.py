@@ -24,13 +24,13 @@ fully compressed).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..linear.boundary import parameter_index
 from ..linear.equilibrium import EquilibriumError, check_domain
-from .continuation import Branch, ContinuationSettings, Event, continue_branch, locate_event
+from .continuation import FAILED, Branch, ContinuationSettings, Event, continue_branch, locate_event
 from .hopf import (
     DEGENERATE,
     HopfError,
@@ -38,7 +38,6 @@ from .hopf import (
     HopfSystem,
     classify,
     make_hopf_point,
-    param_index,
 )
 
 #: restart a segment when |q| exceeds this (normalization c^H q = 1 degrading)
@@ -91,7 +90,7 @@ class HopfCurve:
 
     @property
     def failed(self) -> bool:
-        return any(s in ("step_too_small", "singular", "start_failed") for s in self.status)
+        return any(s in FAILED for s in self.status)
 
     def rows(self) -> list[dict]:
         return [{self.along: a, self.locate: b, "frequency_Hz": w / (2 * np.pi), "l1": l1,
@@ -188,7 +187,7 @@ def hopf_curve(model, start: HopfPoint, along: str = "V", locate: str = "Fz",
     """
     if along == locate:
         raise HopfError(f"along and locate must differ (both {along!r})")
-    ia, il = param_index(model, along), param_index(model, locate)
+    ia, il = parameter_index(model, along, "along"), parameter_index(model, locate, "locate")
     p = start.p.copy()
     a0, b0 = float(p[ia]), float(p[il])
     along_range = along_range or (a0 / 4, 4 * a0)
@@ -250,8 +249,8 @@ def _special_points(model, system: HopfSystem, br: Branch, along: str, locate: s
             continue  # l1 identically ~0 (a linear model): no GH point
         res = locate_event(system.residual, system.jacobian, br, ev, mons[ev.name])
         x, qr, qi, om, p = system.split(res.u)
-        sp = SpecialPoint(SPECIAL[ev.name], float(p[param_index(model, along)]),
-                          float(p[param_index(model, locate)]), abs(float(om)), res.converged,
+        sp = SpecialPoint(SPECIAL[ev.name], float(p[parameter_index(model, along, "along")]),
+                          float(p[parameter_index(model, locate, "locate")]), abs(float(om)), res.converged,
                           res.message)
         if ev.name == "double_hopf":
             lam = others(res.u)
@@ -270,26 +269,3 @@ def _degenerate_pair(br: Branch, ev: Event, model, system: HopfSystem) -> bool:
             return False
     return True
 
-
-def curve_at(model, curve: HopfCurve, values: Sequence[float], p: Sequence[float]) -> list[HopfPoint | None]:
-    """Hopf points of ``curve`` at given ``along`` values (Newton at fixed along, started from
-    the curve interpolated there); None where the value is outside the curve's range."""
-    from .hopf import refine_hopf
-
-    ia = param_index(model, curve.along)
-    il = param_index(model, curve.locate)
-    out: list[HopfPoint | None] = []
-    for v in values:
-        d = curve.along_values - v
-        sign = np.flatnonzero(np.sign(d[:-1]) * np.sign(d[1:]) <= 0)
-        if sign.size == 0:
-            out.append(None)
-            continue
-        k = sign[0]
-        t = 0.0 if d[k + 1] == d[k] else d[k] / (d[k] - d[k + 1])
-        pv = np.array(p, dtype=float)
-        pv[ia] = v
-        pv[il] = curve.locate_values[k] + t * (curve.locate_values[k + 1] - curve.locate_values[k])
-        w = curve.omega[k] + t * (curve.omega[k + 1] - curve.omega[k])
-        out.append(refine_hopf(model, pv, curve.locate, x=None, eigenvalue=complex(0.0, w)))
-    return out

@@ -30,10 +30,11 @@ from ..linear.boundary import (
     DEFAULT_RTOL,
     NEUTRAL_TOL,
     default_locate_range,
+    parameter_index,
     stability_boundary,
 )
 from .continuation import ContinuationSettings
-from .hopf import SUBCRITICAL, SUPERCRITICAL, HopfPoint, hopf_points_from_boundary, param_index
+from .hopf import SUBCRITICAL, SUPERCRITICAL, HopfPoint, hopf_points_from_boundary
 from .hopf_curve import HopfCurve, SpecialPoint, hopf_curve
 
 #: a crossing lies on a computed curve if the curve's polyline passes within this distance
@@ -266,7 +267,7 @@ def hopf_analysis(model, values: Sequence[float], along: str = "V", locate: str 
     import time
 
     p = model.param_vector() if p is None else np.asarray(p, dtype=float)
-    il = param_index(model, locate)
+    il = parameter_index(model, locate, "locate")
     locate_range = locate_range or default_locate_range(locate, float(p[il]))
     t0 = time.perf_counter()
     boundary = stability_boundary(model, values, along, locate, p, locate_range, n_bracket=n_bracket,
