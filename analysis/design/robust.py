@@ -22,7 +22,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import minimize
@@ -91,6 +91,7 @@ class WorstCase:
     theta: dict[str, float]
     nominal_q: float
     rounds: int
+    nominal_points: list = field(default_factory=list, repr=False)  # the nominal worst points
 
     def as_dict(self) -> dict:
         return {"q": self.q, "V": self.V, "Fz": self.Fz, "theta": dict(self.theta),
@@ -141,18 +142,16 @@ def worst_case(problem, d: np.ndarray, uncertain: Sequence[Uncertain], n_v: int 
             break
         W += new
     final = found if rounds else es.run(problem.params(d, theta(z)))  # z is unchanged since found
-    return WorstCase(final.worst.q, final.worst.V, final.worst.Fz, theta(z), nominal.worst.q, rounds)
+    return WorstCase(final.worst.q, final.worst.V, final.worst.Fz, theta(z), nominal.worst.q, rounds,
+                     nominal.points)
 
 
 def robust_search(problem, uncertain: Sequence[Uncertain], opts, counter: Counter) -> Callable:
     """``search(d)`` for :func:`.solve.solve_design`: worst (V, Fz, theta) points first."""
-    es = EnvelopeSearch(problem, opts.n_v, opts.n_fz, counter=counter)
-
     def search(d):
         wc = worst_case(problem, d, uncertain, opts.n_v, opts.n_fz, counter=counter)
-        nominal = es.run(problem.params(d))
         pts = [({"V": wc.V, "Fz": wc.Fz, **wc.theta}, wc.q)]
-        pts += [({"V": w.V, "Fz": w.Fz}, w.q) for w in nominal.points]
+        pts += [({"V": w.V, "Fz": w.Fz}, w.q) for w in wc.nominal_points]
         return sorted(pts, key=lambda t: -t[1])
 
     return search
