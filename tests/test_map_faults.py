@@ -228,14 +228,19 @@ def _alive(pids: set[int]) -> set[int]:
     return {p for p in pids if (st := _stat(Path(f"/proc/{p}/stat"))) and st[0] != "Z"}
 
 
-def _start_map(out: Path) -> subprocess.Popen:
-    """The map command in a subprocess; output to files (orphans would hold pipes open)."""
-    argv = [sys.executable, "-m", "nlgshimmy", "map", "--model", "nonlinear5", "--v-range", "10:90:10",
+def _map_argv(out: Path, *more: str) -> list[str]:
+    return [sys.executable, "-m", "nlgshimmy", "map", "--model", "nonlinear5", "--v-range", "10:90:10",
             "--fz-range", "2e4:2e5:10", "--workers", "2", "--chunk-size", "2", "--no-progress", "--no-plot",
-            "--out", str(out)]
+            "--out", str(out), *more]
+
+
+def _start_map(out: Path, *more: str, session: bool = False) -> subprocess.Popen:
+    """The map command in a subprocess; output to files (orphans would hold pipes open). With
+    ``session`` it leads a process group of its own, as a job in a terminal does."""
     log = out.parent / f"{out.name}.log"
     with open(log, "w") as fh:
-        return subprocess.Popen(argv, stdout=fh, stderr=subprocess.STDOUT)
+        return subprocess.Popen(_map_argv(out, *more), stdout=fh, stderr=subprocess.STDOUT,
+                                start_new_session=session)
 
 
 def _wait_for_chunk(proc: subprocess.Popen, out: Path) -> set[int]:
@@ -278,13 +283,38 @@ def test_sigterm_keeps_finished_chunks_and_leaves_no_process(tmp_path):
     proc, left = _signal_map(tmp_path, signal.SIGTERM)
     err = (tmp_path.parent / f"{tmp_path.name}.log").read_text()
     assert proc.returncode == 143 and "finished points are kept" in err, err
-    assert "Traceback" not in err
+    assert "Traceback" not in err and "leaked" not in err, err
     assert not left, "processes left behind after SIGTERM"
     kept = list((tmp_path / "partial").glob("chunk-*.npz"))
     assert kept and not (tmp_path / "map.nc").exists()
     for f in kept:  # finished chunks are whole and carry the map's settings
         with np.load(f) as z:
             assert json.loads(str(z["fingerprint"]))["model"] == "nonlinear5"
+
+
+@pytest.mark.parametrize("backend", [[], ["--dask"]], ids=["processes", "dask"])
+def test_ctrl_c_leaves_no_semaphore_nor_traceback_and_the_map_resumes(tmp_path, backend):
+    """Ctrl-C in a terminal signals the whole process group, workers included: the map says
+    where its finished points are, its stopped workers leave no named semaphore behind (the
+    resource tracker's "leaked semaphore objects" warning), and the same command finishes it."""
+    out = tmp_path / "m"
+    proc = _start_map(out, *backend, session=True)
+    kids: set[int] = set()
+    try:
+        kids = _wait_for_chunk(proc, out)
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.wait(timeout=60)
+    finally:
+        proc.kill()
+        left = _gone_within(kids, 20)  # the resource tracker warns as it exits
+    err = (tmp_path / "m.log").read_text()
+    assert proc.returncode == 130 and "finished points are kept" in err, err
+    assert "leaked" not in err and "Traceback" not in err, err
+    assert not left, "processes left behind after Ctrl-C"
+    again = subprocess.run(_map_argv(out, *backend), capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0 and "resumed from" in again.stdout, again.stdout + again.stderr
+    assert "leaked" not in again.stderr, again.stderr
+    assert (out / "map.nc").exists()
 
 
 def test_sigkill_of_the_map_takes_its_workers_down(tmp_path):

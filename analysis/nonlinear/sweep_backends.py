@@ -12,6 +12,7 @@ when it is killed with SIGKILL.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
@@ -65,9 +66,25 @@ def die_with_parent(parent_pid: int) -> None:
         os._exit(1)
 
 
+def no_named_semaphores() -> None:
+    """Give tqdm a thread lock in this worker process instead of the multiprocessing RLock it
+    creates with its first bar (a disabled one too). A spawned process registers such a lock's
+    named semaphore with multiprocessing's resource tracker and unlinks it in an exit finalizer,
+    which a terminated worker never runs: every worker stopped on an interrupt then left one
+    behind ("resource_tracker: There appear to be N leaked semaphore objects"). Workers draw no
+    bars, so they need no lock shared between processes."""
+    from tqdm import tqdm
+
+    tqdm.set_lock(threading.RLock())
+
+
 def _init_worker(manifest_path: str, parent_pid: int | None = None) -> None:
     if parent_pid is not None:
         die_with_parent(parent_pid)
+    # Ctrl-C reaches the whole process group: the map process alone handles it (it stops the
+    # workers), so a worker neither reports its chunk as failed nor prints a traceback
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    no_named_semaphores()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     worker_model(manifest_path)
 
@@ -137,8 +154,9 @@ class DaskBackend:
         # not the process-wide default client: a failed or finished map must not leave one
         # behind (xarray would then take dask locks through it when writing NetCDF)
         if not address:
-            self.client = Client(processes=True, n_workers=workers, threads_per_worker=1,
-                                 dashboard_address=None, set_as_default=False)
+            with _sigint_ignored_in_children():
+                self.client = Client(processes=True, n_workers=workers, threads_per_worker=1,
+                                     dashboard_address=None, set_as_default=False)
             return
         try:  # the errors below are those of a scheduler address
             self.client = Client(address, timeout=timeout, set_as_default=False)
@@ -177,6 +195,9 @@ class DaskBackend:
                     yield futures[fut], (_failure(exc) if exc is not None
                                          else ChunkFailure(f"task {fut.status}"))
         except BaseException:
+            if not self.address:  # our own cluster: its workers' logs of being stopped are no news
+                with contextlib.suppress(Exception):
+                    self.client.run(_quiet_worker_logs)
             self.client.cancel(list(futures))
             raise
         finally:
@@ -206,12 +227,35 @@ class DaskBackend:
         self.client.close()
 
 
+def _quiet_worker_logs() -> None:
+    """In a local cluster's worker stopped by an interrupt: no log lines below CRITICAL (the
+    cancelled tasks' CancelledError warnings and the heartbeat errors of a worker that outlives
+    its scheduler by a moment while its running task ends)."""
+    import logging
+
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
+
+
+@contextlib.contextmanager
+def _sigint_ignored_in_children():
+    """SIGINT ignored while the local cluster's processes start: they inherit that (spawned or
+    forked), so Ctrl-C, which signals the whole process group, reaches only the map process,
+    which cancels the tasks and closes the cluster (instead of a KeyboardInterrupt traceback
+    from every worker process). Not in a thread other than the main one (no signals there)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 def _quiet_client_class():
     """dask's Client, except that a client whose connection failed in its constructor is
     closed quietly when collected (dask's own __del__ prints "Exception ignored ...
     TimeoutError" at exit after the error was already reported)."""
-    import contextlib
-
     from dask.distributed import Client
 
     class QuietClient(Client):
