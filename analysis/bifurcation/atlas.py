@@ -59,6 +59,23 @@ HOPF_PROBE_OFFSET = 0.03
 #: a run that has not settled but whose peaks vary by less than this still starts a branch
 #: (a small torus around a cycle: Newton finds the cycle, stable or not)
 PROBE_MODULATION = 0.2
+#: an LPC within this distance of a computed fold curve (V and Fz each in units of the
+#: window's width: 1 % of it), with its period within FOLD_PERIOD_RTOL of the curve's there,
+#: is that curve's fold and is not continued again; curves whose points all lie so on a
+#: longer one are dropped as duplicates
+FOLD_SAME_TOL = 0.01
+FOLD_PERIOD_RTOL = 0.02
+#: a branch point covers the velocities within this relative distance of it (rounding of
+#: the point a branch places on the window's edge)
+COVER_RTOL = 1e-9
+#: a Hopf branch whose start cycle lies more than this fraction of V from its Hopf point
+#: (or that holds one cycle without leaving the window) is started again with a 10x
+#: smaller hopf_amplitude, up to HOPF_RETRIES times: the start amplitude was beyond the
+#: normal form's reach (coulomb9: small cycles stay in the friction layer below ~1e-3 rad)
+HOPF_START_SHIFT = 0.1
+HOPF_RETRIES = 2
+#: continuation steps of a fold-of-cycles curve per direction
+FOLD_MAX_STEPS = 250
 
 
 def _slice_task(manifest: str, chunk_id: int, p: np.ndarray, fz: float,
@@ -73,7 +90,7 @@ def _slice_task(manifest: str, chunk_id: int, p: np.ndarray, fz: float,
 def _slice(model, p: np.ndarray, fz: float, v_range: tuple[float, float],
            settings: CycleSettings, probes: int = 0) -> tuple[float, list[CycleBranch], list[str]]:
     from ..linear.boundary import stability_boundary
-    from .cycles import CycleError, cycle_branch
+    from .cycles import CycleError
 
     q = p.copy()
     q[model.param_names.index("Fz")] = fz
@@ -87,8 +104,7 @@ def _slice(model, p: np.ndarray, fz: float, v_range: tuple[float, float],
             continue  # the end of a branch already computed
         q[model.param_names.index("V")] = c.value
         try:
-            br = cycle_branch(model, q, "V", start="hopf", lower=lo, upper=v_range[1],
-                              settings=settings, hopf_omega=abs(c.eigenvalue.imag))
+            br = _hopf_branch(model, q, c, (lo, v_range[1]), settings, notes)
         except CycleError as exc:
             notes.append(f"Fz = {fz:g}: no branch from the Hopf point at V = {c.value:g}: {exc}")
             continue
@@ -104,6 +120,36 @@ def _slice(model, p: np.ndarray, fz: float, v_range: tuple[float, float],
         for v in sorted(x for x in vs if lo_p <= x <= hi_p):
             _probe(model, q, float(v), (lo, v_range[1]), settings, branches, notes)
     return fz, branches, notes
+
+
+def _hopf_branch(model, q: np.ndarray, crossing, v_bounds: tuple[float, float],
+                 settings: CycleSettings, notes: list[str]) -> CycleBranch:
+    """The cycle branch from the Hopf point ``crossing`` (at q's V), started again with a
+    smaller amplitude when its start cycle is not near the point (:data:`HOPF_START_SHIFT`)."""
+    from dataclasses import replace
+
+    from .cycles import cycle_branch
+
+    v0, fz = crossing.value, float(q[model.param_names.index("Fz")])
+    for k in range(HOPF_RETRIES + 1):
+        br = cycle_branch(model, q, "V", start="hopf", lower=v_bounds[0], upper=v_bounds[1],
+                          settings=settings, hopf_omega=abs(crossing.eigenvalue.imag))
+        # one cycle is a branch only when it left the window at once (a point at its edge)
+        far = (abs(br.parameter[0] - v0) > HOPF_START_SHIFT * v0
+               or (len(br) < 2 and br.status != "bounds"))
+        if not far:
+            if k:
+                notes.append(f"Fz = {fz:g}: the branch from the Hopf point at V = {v0:.4g} "
+                             f"started with hopf_amplitude = {settings.hopf_amplitude:g} rad "
+                             f"({len(br)} cycles; the larger amplitudes' start cycles lay away "
+                             "from the point)")
+            return br
+        why = (f"its start cycle (hopf_amplitude = {settings.hopf_amplitude:g} rad) lies at V = "
+               f"{br.parameter[0]:.4g} m/s" + (f" and the branch holds {len(br)} cycle"
+                                                 if len(br) < 2 else ""))
+        settings = replace(settings, hopf_amplitude=settings.hopf_amplitude / 10)
+    notes.append(f"Fz = {fz:g}: the branch from the Hopf point at V = {v0:.4g} is not traced: {why}")
+    return br
 
 
 def _probe(model, q: np.ndarray, v: float, v_bounds: tuple[float, float],
@@ -128,7 +174,7 @@ def _probe(model, q: np.ndarray, v: float, v_bounds: tuple[float, float],
         if not near_cycle or cycles_at(branches, v, out.psi_amp, out.delta_amp,
                                        stable=out.kind == CYCLE):
             continue
-        mode = "torsional" if out.psi_amp >= out.delta_amp else "lateral"
+        mode = cycle_mode(out.psi_amp, out.delta_amp)
         problem = CycleProblem(model, qv, "V", settings)
         try:
             u0, _ = start_from_simulation(problem, t_end=4.0, window=2.0, x0=out.x_end,
@@ -159,16 +205,14 @@ def cycles_at(branches: list[CycleBranch], v: float, psi_amp: float | None = Non
     amplitudes given, only the cycles that match them (:data:`SAME_CYCLE_RTOL`)."""
     out = []
     for br in branches:
-        a = br.amplitudes[:, [br.state_names.index("psi"),
-                              br.state_names.index("delta") if "delta" in br.state_names
-                              else br.state_names.index("psi")]]
+        a = _psi_delta(br)
         V, st = br.parameter, br.stable
         for i in range(len(br) - 1):
-            if (V[i] - v) * (V[i + 1] - v) > 0 or V[i] == V[i + 1]:
+            if V[i] == V[i + 1] or not _within(v, V[i], V[i + 1]).all():
                 continue
             if stable and not (st[i] and st[i + 1]):
                 continue
-            w = (v - V[i]) / (V[i + 1] - V[i])
+            w = min(max((v - V[i]) / (V[i + 1] - V[i]), 0.0), 1.0)
             ps, de = (1 - w) * a[i] + w * a[i + 1]
             if psi_amp is not None:
                 # tolerance: SAME_CYCLE_RTOL, or the change over the step (the linear
@@ -177,26 +221,52 @@ def cycles_at(branches: list[CycleBranch], v: float, psi_amp: float | None = Non
                 tol = np.maximum(SAME_CYCLE_RTOL * size, np.abs(a[i + 1] - a[i]))
                 if (abs(ps - psi_amp) > tol[0] or abs(de - (delta_amp or 0.0)) > tol[1]):
                     continue
-            out.append((mode_of(br), float(ps), float(de)))
+            out.append((cycle_mode(ps, de), float(ps), float(de)))
     return out
 
 
-def mode_of(branch: CycleBranch) -> str:
-    """The branch's mode, from its start (the Hopf point's mode, or the settled run's)."""
-    for mode in ("torsional", "lateral"):
-        if mode in branch.start:
-            return mode
-    return "cycle"
+def cycle_mode(psi_amp: float, delta_amp: float) -> str:
+    """A cycle's mode from its own amplitudes [rad]: ``torsional`` if it is rotational-dominant
+    by the maps' rule (:func:`..nonlinear.metrics.dominant_class`, psi_amp >= delta_amp),
+    else ``lateral``. Every cycle is named so (branch points, settled runs): a branch keeps
+    no mode of its own, since its cycles may change type along it."""
+    from ..nonlinear.metrics import dominant_class
+
+    return "torsional" if dominant_class(psi_amp, delta_amp) == "rotational-dominant" else "lateral"
 
 
-def stable_intervals(branch: CycleBranch) -> list[tuple[float, float]]:
-    """V intervals [a, b] covered by stable cycles of the branch (between branch points)."""
+def _within(v, a: float, b: float) -> np.ndarray:
+    """v [m/s] between a and b, ends included to :data:`COVER_RTOL` (a branch that left the
+    window ends with a point placed on its edge only to rounding: it covers the edge)."""
+    lo, hi = min(a, b), max(a, b)
+    tol = COVER_RTOL * max(abs(lo), abs(hi), 1.0)
+    v = np.asarray(v, dtype=float)
+    return (v >= lo - tol) & (v <= hi + tol)
+
+
+def _psi_delta_names(branch: CycleBranch) -> tuple[str, str]:
+    """("psi", "delta"), or ("psi", "psi") for a model without the lateral DoF."""
+    return "psi", "delta" if "delta" in branch.state_names else "psi"
+
+
+def _psi_delta(branch: CycleBranch) -> np.ndarray:
+    """psi and delta amplitudes [m, 2] of the branch's points (psi twice without delta)."""
+    return branch.amplitudes[:, [branch.state_names.index(n) for n in _psi_delta_names(branch)]]
+
+
+def stable_cycle_modes(branch: CycleBranch, v: np.ndarray) -> list[tuple[int, str]]:
+    """(index into ``v``, mode) of every stable cycle of the branch at the velocities ``v``
+    [m/s]: amplitudes interpolated between consecutive stable points, each cycle named by
+    :func:`cycle_mode`."""
+    a, V, st = _psi_delta(branch), branch.parameter, branch.stable
     out = []
-    st = branch.stable
     for i in range(len(branch) - 1):
-        if st[i] and st[i + 1]:
-            a, b = sorted((branch.parameter[i], branch.parameter[i + 1]))
-            out.append((a, b))
+        if not (st[i] and st[i + 1]) or V[i] == V[i + 1]:
+            continue
+        idx = np.flatnonzero(_within(v, V[i], V[i + 1]))
+        w = np.clip((v[idx] - V[i]) / (V[i + 1] - V[i]), 0.0, 1.0)
+        amps = (1 - w)[:, None] * a[i] + w[:, None] * a[i + 1]
+        out += [(int(k), cycle_mode(ps, de)) for k, (ps, de) in zip(idx, amps, strict=True)]
     return out
 
 
@@ -252,6 +322,11 @@ class StabilityAtlas:
                 lines.append(f"  {s['kind']} point: V = {s['V']:.5g} m/s, Fz = {s['Fz'] / 1e3:.5g} kN"
                              + extra + ("" if s.get("converged", True) else " (NOT converged)"))
         lines.append(f"  fold-of-cycles curves: {len(self.fold_curves)}")
+        for fc in self.fold_curves:
+            V, F = np.asarray(fc["V"]), np.asarray(fc["Fz"])
+            lines.append(f"    {fc.get('mode', 'cycle')} folds: {len(V)} points, V {V.min():.4g}.."
+                         f"{V.max():.4g} m/s, Fz {F.min() / 1e3:.4g}..{F.max() / 1e3:.4g} kN; ends: "
+                         + " / ".join(fc.get("ends", fc["status"])))
         kinds: dict[str, int] = {}
         for s in self.special:
             if s["kind"] in ("LPC", "PD", "NS"):
@@ -297,7 +372,7 @@ class StabilityAtlas:
         a = ds.attrs
 
         def arrays(items):
-            return [{k: (np.asarray(v) if k in ("V", "Fz", "l1") else v) for k, v in d.items()}
+            return [{k: (np.asarray(v) if k in ("V", "Fz", "l1", "period") else v) for k, v in d.items()}
                     for d in items]
 
         refs = {k: tuple(np.asarray(x) for x in v) for k, v in json.loads(a["references"]).items()}
@@ -382,9 +457,8 @@ def classify(model, p: np.ndarray, v: np.ndarray, fz: np.ndarray,
     for j, f in enumerate(fz):
         stable_modes = [set() for _ in v]  # modes, not branches: a branch found twice counts once
         for br in slices.get(float(f), []):
-            for a, b in stable_intervals(br):
-                for i in np.flatnonzero((v >= a) & (v <= b)):
-                    stable_modes[i].add(mode_of(br))
+            for i, mode in stable_cycle_modes(br, v):
+                stable_modes[i].add(mode)
         for i in range(len(v)):
             modes = sorted(stable_modes[i])
             if eq_stable[i, j]:
@@ -466,19 +540,13 @@ def stability_atlas(model, p, v_range: tuple[float, float] = (5.0, 100.0),
         for br in slices[f]:
             for s in br.special:
                 if s.kind in ("LPC", "PD", "NS"):
-                    special.append({"kind": s.kind, "V": s.parameter, "Fz": f, "mode": mode_of(br)})
+                    ps, de = (s.amplitudes[br.state_names.index(n)] for n in _psi_delta_names(br))
+                    special.append({"kind": s.kind, "V": s.parameter, "Fz": f,
+                                    "mode": cycle_mode(ps, de)})
                     if s.kind == "LPC" and s.located:
                         lpcs.append((br, s, f))
     t0 = time.perf_counter()
-    folds = []
-    if fold_curves:
-        from .cycle_folds import fold_curve
-
-        for br, s, f in lpcs:
-            if any(_near_fold(fc, s.parameter, f, v_range, fz_range) for fc in folds):
-                continue
-            fc = fold_curve(model, br, s, "Fz", fz_range, v_range, max_steps=80)
-            folds.append({"V": fc.first_values, "Fz": fc.second_values, "status": list(fc.status)})
+    folds = _fold_curves(model, lpcs, v_range, fz_range, notes) if fold_curves else []
     timings["fold curves"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     v = np.linspace(v_range[0], v_range[1], n_v)
@@ -512,10 +580,80 @@ def _main_mode(modes: list[str]) -> str:
     return max(set(modes), key=modes.count) if modes else ""
 
 
-def _near_fold(fc: dict, v: float, fz: float, v_range, fz_range) -> bool:
-    dv = (np.asarray(fc["V"]) - v) / np.ptp(v_range)
-    df = (np.asarray(fc["Fz"]) - fz) / np.ptp(fz_range)
-    return bool(np.min(np.hypot(dv, df)) < 1e-2)
+def _fold_curves(model, lpcs: list, v_range, fz_range, notes: list[str]) -> list[dict]:
+    """Fold-of-cycles curves in (V, Fz), one per fold: from every LPC of the slices inside the
+    window that no computed curve holds (:func:`_on_fold_curve`), continued both ways to the
+    window's edges or :data:`FOLD_MAX_STEPS` steps; an end inside the window is a note with
+    its reason. A curve lying wholly on another is dropped (:func:`_drop_covered`)."""
+    from .cycle_folds import fold_curve
+
+    folds: list[dict] = []
+    for br, s, f in lpcs:
+        if not v_range[0] <= s.parameter <= v_range[1]:
+            continue  # an LPC below the window (the slices' branches start from V_SEARCH_MIN)
+        if any(_on_fold_curve(fc, s.parameter, f, s.period, v_range, fz_range) for fc in folds):
+            continue
+        fc = fold_curve(model, br, s, "Fz", fz_range, v_range, max_steps=FOLD_MAX_STEPS)
+        ps, de = (s.amplitudes[br.state_names.index(n)] for n in _psi_delta_names(br))
+        rec = {"V": fc.first_values, "Fz": fc.second_values, "period": fc.period,
+               "status": list(fc.status), "mode": cycle_mode(ps, de),
+               "start": [float(s.parameter), f], "ends": []}
+        for k, (st, msg) in zip((0, -1), zip(fc.status, fc.messages, strict=True), strict=True):
+            v_end, f_end = float(fc.first_values[k]), float(fc.second_values[k])
+            edge = _edge(v_end, f_end, v_range, fz_range)
+            if st == "bounds" and edge:
+                rec["ends"].append(f"{edge} edge")
+                continue
+            why = (f"the step limit ({FOLD_MAX_STEPS} steps per direction)" if st == "max_steps"
+                   else st + (f" ({msg})" if msg else ""))
+            rec["ends"].append(f"stopped at V = {v_end:.4g} m/s, Fz = {f_end / 1e3:.4g} kN: {why}")
+            if st != "closed":
+                notes.append(f"fold curve ({rec['mode']}) from the LPC at V = {s.parameter:.4g} m/s, "
+                             f"Fz = {f / 1e3:.4g} kN stopped inside the window at V = {v_end:.4g} "
+                             f"m/s, Fz = {f_end / 1e3:.4g} kN: {why}")
+        folds.append(rec)
+    return _drop_covered(folds, v_range, fz_range, notes)
+
+
+def _polyline_distance(fc: dict, v: float, fz: float, v_range, fz_range) -> tuple[float, float]:
+    """Distance of (v, fz) from the polyline of curve ``fc`` (V and Fz in units of the
+    window's widths) and the curve's period interpolated at the nearest point [s]."""
+    P = np.column_stack([np.asarray(fc["V"]) / np.ptp(v_range), np.asarray(fc["Fz"]) / np.ptp(fz_range)])
+    x = np.array([v / np.ptp(v_range), fz / np.ptp(fz_range)])
+    T = np.asarray(fc.get("period", np.full(len(P), np.nan)), dtype=float)
+    if len(P) == 1:
+        return float(np.hypot(*(x - P[0]))), float(T[0])
+    a, d = P[:-1], np.diff(P, axis=0)
+    t = np.clip(np.einsum("ij,ij->i", x - a, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300),
+                0.0, 1.0)
+    dist = np.hypot(*(a + t[:, None] * d - x).T)
+    k = int(np.argmin(dist))
+    return float(dist[k]), float((1 - t[k]) * T[k] + t[k] * T[k + 1])
+
+
+def _on_fold_curve(fc: dict, v: float, fz: float, period: float, v_range, fz_range) -> bool:
+    """The fold at (v, fz) with this period [s] is one of curve ``fc``'s (:data:`FOLD_SAME_TOL`,
+    :data:`FOLD_PERIOD_RTOL`; a curve without periods, read from an old file, by place only)."""
+    dist, T = _polyline_distance(fc, v, fz, v_range, fz_range)
+    return dist <= FOLD_SAME_TOL and not abs(T - period) > FOLD_PERIOD_RTOL * period
+
+
+def _drop_covered(folds: list[dict], v_range, fz_range, notes: list[str]) -> list[dict]:
+    """The curves without those whose every point lies on a longer one (the same fold
+    reached from two slices' LPCs, or a piece of a curve computed whole later)."""
+    keep = []
+    for k, fc in enumerate(folds):
+        covered = next((o for j, o in enumerate(folds) if (len(o["V"]), j) > (len(fc["V"]), k)
+                        and all(_on_fold_curve(o, v, f, T, v_range, fz_range)
+                                for v, f, T in zip(fc["V"], fc["Fz"], fc["period"], strict=True))),
+                       None)
+        if covered is None:
+            keep.append(fc)
+        else:
+            notes.append(f"fold curve from the LPC at V = {fc['start'][0]:.4g} m/s, Fz = "
+                         f"{fc['start'][1] / 1e3:.4g} kN dropped: every point lies on the curve "
+                         f"from V = {covered['start'][0]:.4g} m/s, Fz = {covered['start'][1] / 1e3:.4g} kN")
+    return keep
 
 
 def _progress(items, progress: bool, total: int):

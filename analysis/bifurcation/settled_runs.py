@@ -123,27 +123,21 @@ def _sample(flat: np.ndarray, n: int) -> np.ndarray:
 
 def check_point(model, atlas, i: int, j: int, starts=STARTS) -> tuple[str, list[Outcome]]:
     """The region that :func:`attractors` runs show at grid point (V[i], Fz[j]) of ``atlas``
-    (a settled cycle's mode: see :func:`verify_atlas`), and the runs."""
-    from .atlas import cycles_at
+    (each settled cycle named by its own amplitudes, :func:`.atlas.cycle_mode`), and the runs."""
+    from .atlas import cycle_mode
 
     v, fz = float(atlas.v[i]), float(atlas.fz[j])
     q = np.array([atlas.params[k] for k in model.param_names])
     q[model.param_names.index("V")], q[model.param_names.index("Fz")] = v, fz
     outs = attractors(model, q, starts)
-    branches = [b for b in atlas.branches if abs(b.params.get("Fz", fz) - fz) <= 1e-9 * fz]
-    modes = []
-    for o in outs:
-        match = cycles_at(branches, v, o.psi_amp, o.delta_amp) if o.kind == CYCLE else []
-        modes.append(match[0][0] if match else ("torsional" if o.psi_amp >= o.delta_amp
-                                                else "lateral"))
-    return observed_label(outs, modes), outs
+    return observed_label(outs, [cycle_mode(o.psi_amp, o.delta_amp) for o in outs]), outs
 
 
 def verify_atlas(model, atlas, n: int, starts=STARTS) -> dict:
     """Check ``n`` grid points of every region of ``atlas`` by :func:`attractors` runs.
 
-    A settled cycle's mode is that of the atlas's stable cycle it matches at the point
-    (:func:`.atlas.cycles_at`), else psi or delta, whichever amplitude is larger. Returns a
+    A settled cycle's mode is its own (:func:`.atlas.cycle_mode`, the rule that names the
+    atlas's cycles). Returns a
     JSON-able record: points checked and agreeing per region, and every other point with
     its runs: ``disagree`` (settled runs show another region) or ``inconclusive`` (they
     differ, and some run had not settled: e.g. next to a soft onset, where the cycle grows

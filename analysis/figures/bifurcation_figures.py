@@ -13,21 +13,34 @@ _MARKERS = {"hopf": ("o", "Hopf"), "LPC": ("s", "fold of cycles (LPC)"),
             "PD": ("D", "period doubling"), "NS": ("^", "torus (NS)")}
 
 
-def _runs(mask: np.ndarray) -> list[slice]:
-    """Maximal index runs of equal ``mask`` values, overlapping by one point (for lines)."""
+#: line style of a run of cycles: stable, unstable, stability uncertain (a multiplier within
+#: the accuracy margin above the unit circle: neither label is supported)
+_STABILITY_STYLE = {"stable": "-", "unstable": "--", "uncertain": ":"}
+
+
+def _runs(values: np.ndarray) -> list[tuple[slice, object]]:
+    """Maximal index runs of equal ``values``, overlapping by one point (for lines), each with
+    its value."""
     out, start = [], 0
-    for i in range(1, len(mask) + 1):
-        if i == len(mask) or mask[i] != mask[start]:
-            out.append((slice(start, min(i + 1, len(mask))), bool(mask[start])))
+    for i in range(1, len(values) + 1):
+        if i == len(values) or values[i] != values[start]:
+            out.append((slice(start, min(i + 1, len(values))), values[start].item()
+                        if isinstance(values[start], np.generic) else values[start]))
             start = i
     return out
+
+
+def stability_labels(branch) -> np.ndarray:
+    """'stable', 'unstable' or 'uncertain' per point of a cycle branch."""
+    return np.where(branch.stable, "stable", np.where(branch.uncertain, "uncertain", "unstable"))
 
 
 def plot_cycle_branches(branches, path: str | Path | None = None, states=("psi", "delta"),
                         overlay=None, title: str = ""):
     """Cycle amplitude of each state against the branches' parameter.
 
-    Stable cycles solid, unstable dashed; Hopf, LPC, PD and NS points marked; ``overlay``:
+    Stable cycles solid, unstable dashed, cycles of uncertain stability dotted with an open
+    diamond each; Hopf, LPC, PD and NS points marked; ``overlay``:
     (parameter values, {state: amplitudes}) of time integrations drawn as crosses.
     """
     plt = _pyplot()
@@ -39,8 +52,10 @@ def plot_cycle_branches(branches, path: str | Path | None = None, states=("psi",
         for b, br in enumerate(branches):
             c = colors[b % len(colors)]
             amp = br.amplitudes[:, k]
-            for sl, stable in _runs(br.stable):
-                ax.plot(br.parameter[sl], amp[sl], color=c, ls="-" if stable else "--", lw=1.6)
+            for sl, label in _runs(stability_labels(br)):
+                ax.plot(br.parameter[sl], amp[sl], color=c, ls=_STABILITY_STYLE[label], lw=1.6)
+            unc = np.asarray(br.uncertain, dtype=bool)
+            ax.plot(br.parameter[unc], amp[unc], "d", color=c, ms=5, mfc="none", ls="none")
             for sp in br.special:
                 mk, _ = _MARKERS[sp.kind]
                 ax.plot(sp.parameter, sp.amplitudes[k], mk, color="k", ms=6, mfc="none")
@@ -50,6 +65,9 @@ def plot_cycle_branches(branches, path: str | Path | None = None, states=("psi",
                 ax.plot(pv, amps[state], "x", color="crimson", ms=6, label="time integration")
         ax.plot([], [], "k-", label="stable cycles")
         ax.plot([], [], "k--", label="unstable cycles")
+        if any(np.any(br.uncertain) for br in branches):
+            ax.plot([], [], "k:d", mfc="none", ms=5,
+                    label="stability uncertain (a multiplier within the accuracy margin)")
         kinds = {sp.kind for br in branches for sp in br.special}
         for kind in kinds:
             ax.plot([], [], _MARKERS[kind][0], color="k", mfc="none", label=_MARKERS[kind][1])

@@ -215,7 +215,14 @@ def classify(psi_amp: float, delta_amp: float, status: str = "ok",
         return "decaying"
     if largest < o.shimmy_amplitude:
         return "onset"
-    if math.isnan(delta_amp) or psi_amp >= o.dominance_ratio * delta_amp:
+    return dominant_class(psi_amp, delta_amp, o.dominance_ratio)
+
+
+def dominant_class(psi_amp: float, delta_amp: float, dominance_ratio: float = 1.0) -> str:
+    """``rotational-dominant`` if ``psi_amp >= dominance_ratio * delta_amp`` (amplitudes in
+    rad; a NaN delta is a model without the lateral DoF), else ``lateral-dominant``: the one
+    rule that names a shimmy cycle's type, for time integrations and computed cycles alike."""
+    if math.isnan(delta_amp) or psi_amp >= dominance_ratio * delta_amp:
         return "rotational-dominant"
     return "lateral-dominant"
 

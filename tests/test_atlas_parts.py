@@ -1,0 +1,155 @@
+"""The atlas's parts on constructed inputs: naming cycles, joining fold curves (seconds)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nlgshimmy.analysis.bifurcation import atlas as A
+from nlgshimmy.analysis.bifurcation.cycle_result import CycleBranch
+
+
+def _branch(V, psi, delta, start="Hopf point at V = 20 (torsional, supercritical, l1 = -1e-4)",
+            stable=None) -> CycleBranch:
+    """A branch of a 2-state model (psi, delta) with the given points (stable unless told)."""
+    V = np.asarray(V, dtype=float)
+    m = len(V)
+    amps = np.column_stack([psi, delta]).astype(float)
+    n_unst = np.zeros(m, int) if stable is None else (~np.asarray(stable)).astype(int)
+    return CycleBranch("toy", "hash", "V", ["psi", "delta"], V, np.full(m, 0.1), amps,
+                       np.ones((m, 2), complex), n_unst, np.ones(m, int), np.zeros(m),
+                       np.zeros((m, 5, 2)), np.linspace(0, 1, 5), 4, "bounds", "", start)
+
+
+def test_each_cycle_is_named_by_its_own_amplitudes():
+    """A branch started at a torsional Hopf point whose cycles become lateral-dominant (delta >
+    psi) names those cycles lateral (the maps' rule), not after its start."""
+    br = _branch([20.0, 30.0, 40.0], [0.02, 0.015, 0.01], [0.01, 0.015, 0.03])
+    assert A.cycle_mode(0.02, 0.01) == "torsional" and A.cycle_mode(0.01, 0.03) == "lateral"
+    assert A.cycle_mode(0.015, 0.015) == "torsional"  # psi >= delta, as metrics.classify
+    assert [m for m, *_ in A.cycles_at([br], 22.0)] == ["torsional"]
+    assert [m for m, *_ in A.cycles_at([br], 38.0)] == ["lateral"]
+    v = np.array([21.0, 29.0, 31.0, 39.0, 45.0])
+    assert A.stable_cycle_modes(br, v) == [(0, "torsional"), (1, "torsional"), (2, "lateral"),
+                                           (3, "lateral")]
+    # a settled run's mode text uses the same rule
+    from nlgshimmy.analysis.nonlinear.metrics import classify
+    assert classify(0.01, 0.03) == "lateral-dominant" and classify(0.02, 0.01) == "rotational-dominant"
+
+
+def test_regions_follow_the_cycles_mode(compiled):
+    """nonlinear5 at 150 kN, V 20-40 m/s (straight rolling unstable): a stable branch that
+    turns lateral-dominant at 30 m/s gives `torsional shimmy` below and `lateral shimmy` above."""
+    m = compiled("nonlinear5")
+    p = m.param_vector()
+    br = _branch([20.0, 30.0, 40.0], [0.02, 0.015, 0.01], [0.01, 0.015, 0.03])
+    v = np.linspace(20.0, 40.0, 21)
+    lab = np.array(A.REGIONS, dtype=object)[A.classify(m, p, v, np.array([1.5e5]),
+                                                       {1.5e5: [br]})[:, 0]]
+    assert set(lab[v < 29.9]) == {"torsional shimmy"} and set(lab[v > 30.1]) == {"lateral shimmy"}
+
+
+def _fold(V, F, T=0.1, start=None):
+    V, F = np.asarray(V, float), np.asarray(F, float)
+    return {"V": V, "Fz": F, "period": np.full(len(V), T), "status": ["bounds", "bounds"],
+            "mode": "torsional", "start": start or [float(V[0]), float(F[0])], "ends": []}
+
+
+def test_a_fold_on_a_computed_curve_is_that_curve_by_its_polyline():
+    """An LPC between two far-apart points of a fold curve lies on its polyline (within 1 % of
+    the window) though 5 % from either point: it is the same fold, not a new curve; a point
+    2 % off, or with another period, is not."""
+    vr, fr = (5.0, 100.0), (1e4, 2e5)
+    fc = _fold([10.0, 20.0], [1e5, 1.2e5])
+    assert A._on_fold_curve(fc, 15.0, 1.1e5 + 0.005 * 1.9e5, 0.1, vr, fr)
+    assert not A._on_fold_curve(fc, 15.0, 1.1e5 + 0.02 * 1.9e5, 0.1, vr, fr)
+    assert not A._on_fold_curve(fc, 15.0, 1.1e5, 0.12, vr, fr)
+
+
+def test_duplicate_fold_curves_are_dropped_and_said():
+    """The same fold curve continued from two slices' LPCs (points 0.1 kN apart, as on
+    coulomb9's torsional fold) is kept once, with a note; a distinct curve stays."""
+    vr, fr = (5.0, 100.0), (1e4, 2e5)
+    V = np.linspace(6.0, 60.0, 30)
+    F = 1e5 + 1e3 * (V - 18.0) ** 2 / 10
+    a = _fold(V, F, start=[20.0, 96.4e3])
+    b = _fold(V[1:-1] + 0.05, F[1:-1] + 100.0, start=[40.0, 165.5e3])
+    other = _fold(V, F - 3e4, T=0.06)
+    notes: list[str] = []
+    kept = A._drop_covered([a, b, other], vr, fr, notes)
+    assert kept == [a, other]
+    assert len(notes) == 1 and "dropped" in notes[0] and "V = 40" in notes[0]
+
+
+def test_fold_curve_summary_names_its_ends():
+    at = A.StabilityAtlas("toy", "h", {}, np.array([5.0, 100.0]), np.array([1e4, 2e5]),
+                          np.zeros((2, 2), int), [], [dict(_fold([6.25, 100.0], [1.24e5, 1.04e5]),
+                                                           ends=["stopped at V = 6.25 m/s, Fz = 124 kN: "
+                                                                 "the step limit", "V = 100 m/s edge"])],
+                          [])
+    s = at.summary()
+    assert "torsional folds: 2 points" in s and "the step limit" in s and "V = 100 m/s edge" in s
+
+
+@pytest.mark.parametrize("v", [3.48, 120.0])
+def test_lpcs_outside_the_window_start_no_fold_curve(v):
+    """An LPC of a branch below the window (the slices search from V = 0.5 m/s) gives no
+    one-point 'curve' (coulomb9 had one at V = 3.48 m/s)."""
+    from nlgshimmy.analysis.bifurcation.cycle_result import SpecialPoint
+
+    br = _branch([v, v + 1], [0.02, 0.02], [0.01, 0.01])
+    s = SpecialPoint("LPC", 0, v, 0.1, [0.02, 0.01])
+    assert A._fold_curves(None, [(br, s, 1.5e5)], (5.0, 100.0), (1e4, 2e5), []) == []
+
+
+def test_a_branch_that_ends_on_the_window_edge_covers_it(compiled):
+    """A branch leaving the window ends with a point placed on its edge only to rounding
+    (V = 99.99999999999999 for 100 m/s): the edge's grid point has that stable cycle (the
+    k_lambda = 3 atlas called (100 m/s, 73.3 kN) `no stable state found` for this alone)."""
+    m = compiled("nonlinear5")
+    edge = np.nextafter(100.0, 0.0)
+    br = _branch([76.25, 90.0, edge], [0.55, 0.5, 0.486], [0.1, 0.1, 0.1])
+    assert [mode for mode, *_ in A.cycles_at([br], 100.0)] == ["torsional"]
+    assert A.stable_cycle_modes(br, np.array([100.0])) == [(0, "torsional")]
+    lab = A.classify(m, m.param_vector(), np.array([95.0, 100.0]), np.array([1.5e5]), {1.5e5: [br]})
+    assert [A.REGIONS[k] for k in lab[:, 0]] == ["torsional shimmy"] * 2
+
+
+def test_a_hopf_branch_whose_start_cycle_is_far_is_traced_from_a_smaller_one(compiled):
+    """coulomb9 at Fz = 182.7 kN: the start cycle of 1e-3 rad of the subcritical lateral Hopf
+    point (V = 6.814 m/s) converges at V = 0.06 m/s, a one-cycle branch; started with
+    1e-4 rad the branch of small unstable cycles is traced from the point down to the
+    search range's V = 0.5 m/s, and the note says so."""
+    from types import SimpleNamespace
+
+    from nlgshimmy.analysis.bifurcation.cycles import CycleSettings
+
+    m = compiled("coulomb9")
+    q = m.param_vector(Fz=np.linspace(1e4, 2e5, 12)[10], V=6.813864480382249)
+    hopf = SimpleNamespace(value=6.813864480382249, eigenvalue=1.04e-8 + 106.7529j)
+    notes: list[str] = []
+    br = A._hopf_branch(m, q, hopf, (0.5, 100.0),
+                        CycleSettings(ntst=30, h0=0.05, h_max=0.4, max_steps=40), notes)
+    assert len(br) > 10 and br.parameter[0] == pytest.approx(6.814, rel=0.02)
+    assert br.parameter.min() == pytest.approx(0.5) and not br.stable[1:].any()
+    assert len(notes) == 1 and "hopf_amplitude = 0.0001 rad" in notes[0]
+
+
+def test_cycles_figure_draws_uncertain_stability_apart_from_unstable():
+    """Points of uncertain stability get their own line style, marker and legend entry; an
+    unstable point stays dashed, a stable one solid."""
+    from nlgshimmy.analysis.figures.bifurcation_figures import plot_cycle_branches, stability_labels
+
+    br = _branch([1.0, 2.0, 3.0, 4.0, 5.0], [0.01] * 5, [0.02] * 5,
+                 stable=np.array([True, True, False, False, True]))
+    br.uncertain = np.array([False, False, True, False, False])
+    br.n_unstable = np.array([0, 0, 0, 1, 0])
+    assert list(stability_labels(br)) == ["stable", "stable", "uncertain", "unstable", "stable"]
+    fig = plot_cycle_branches([br])
+    ax = fig.axes[0]
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert any("uncertain" in t for t in labels)
+    styles = {ln.get_linestyle() for ln in ax.lines if len(ln.get_xdata()) > 1}
+    assert {"-", "--", ":"} <= styles
+    marked = [ln for ln in ax.lines if ln.get_marker() == "d" and len(ln.get_xdata()) == 1]
+    assert len(marked) == 1 and marked[0].get_xdata()[0] == 3.0
