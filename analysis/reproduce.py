@@ -493,6 +493,7 @@ def reproduce(out_dir: str | Path, quick: bool = False, workers: int = 2, schedu
         s = replace(s, starts=tuple(x for x in starts if x != Start.of(s.sim)))
     r = Reproducer(out, s, workers, scheduler, progress, points, base, base_ref)
     prog = r.prog = StageProgress(_stage_costs(s, quick), bar=progress)
+    finished = False
     try:
         with prog.stage(STAGES[0]):
             for name in MODELS:
@@ -519,8 +520,9 @@ def reproduce(out_dir: str | Path, quick: bool = False, workers: int = 2, schedu
         if s.starts:
             with prog.stage(STAGES[9]):
                 _fig_attractors(r)
+        finished = True
     finally:
-        prog.close()
+        prog.close(finished)
     return write_index(r, time.perf_counter() - t0)
 
 

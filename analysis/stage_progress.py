@@ -62,7 +62,10 @@ class StageProgress:
         self.done += amount
         self.bar.update(amount)
 
-    def close(self) -> None:
+    def close(self, finished: bool = True) -> None:
+        """End the bar; say 'done in m:ss', or 'stopped after m:ss' when not ``finished``
+        (interrupted, or a stage failed)."""
         self.bar.close()
-        line = f"done in {_clock(time.perf_counter() - self.t0)}"
+        took = _clock(time.perf_counter() - self.t0)
+        line = f"done in {took}" if finished else f"stopped after {took}"
         print(line, file=self.stream, flush=True)

@@ -566,6 +566,10 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
                           base=base, base_ref=ref, start=args.start, starts=starts)
     except (MapError, SchedulerError, FolderBusy) as exc:
         raise UsageError(str(exc)) from None
+    except KeyboardInterrupt as exc:
+        print(f"interrupted: the finished map points are kept in {Path(args.out) / 'maps'} (each "
+              f"map's partial/); run the same command again to resume", file=sys.stderr)
+        return interrupt_exit_code(exc)
     print(f"wrote {index}")
     return 0
 

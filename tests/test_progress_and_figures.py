@@ -31,6 +31,21 @@ def test_stage_progress_names_stages_and_estimates_time_left():
     assert lines[2].startswith("done in") and prog.done == 4.0
 
 
+def test_an_interrupted_reproduce_says_stopped_and_how_to_resume(tmp_path, monkeypatch, capsys):
+    """Not 'done in' before 'interrupted'; the maps' finished points are named for a rerun."""
+    from nlgshimmy.analysis import reproduce
+
+    def interrupted(*args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(reproduce, "_fig_external", interrupted)
+    monkeypatch.setattr(reproduce, "MODELS", ())  # nothing to build
+    assert main(["reproduce", "--quick", "--no-progress", "--out", str(tmp_path)]) == 130
+    err = capsys.readouterr().err
+    assert "done in" not in err and "stopped after 0:0" in err, err
+    assert f"finished map points are kept in {tmp_path / 'maps'}" in err and "again to resume" in err
+
+
 def test_build_messages_say_what_is_compiled(tmp_path, monkeypatch):
     from nlgshimmy.codegen.build import ensure_built
     from nlgshimmy.model import get_model
