@@ -55,10 +55,10 @@ def test_history_file_attributes(tmp_path, compiled):
     ds = xr.open_dataset(r.save(tmp_path / "history.nc"), engine="h5netcdf").load()
     _check_common(ds, m)
     assert ds.attrs["p_V"] == 40.0 and ds.attrs["p_Fz"] == 6e4 and ds.attrs["status"] == "ok"
-    assert ds["psi"].attrs["units"] == "rad" and ds["time"].attrs["units"] == "s"
+    assert ds["psi"].attrs["units"] == "rad" and ds["t"].attrs["units"] == "s"
     assert ds["psi"].attrs["long_name"] == "torsion of the strut end about the strut axis"
     assert ds["out_e_eff"].attrs["long_name"] == "effective (ground) caster length"
-    assert "sim_start = 'paper'" in ds["time"].attrs["comment"]
+    assert "sim_start = 'paper'" in ds["t"].attrs["comment"]
 
 
 def test_every_output_of_the_registered_models_says_what_it_is():

@@ -4,6 +4,7 @@ refusal of a map that is not its model's."""
 
 from __future__ import annotations
 
+import json
 import re
 
 import h5netcdf
@@ -29,7 +30,7 @@ def _text(value) -> str:
     return value.decode() if isinstance(value, bytes) else str(value)
 
 
-@pytest.mark.parametrize("kind, coords", [("map", ("V", "Fz")), ("history", ("time",))])
+@pytest.mark.parametrize("kind, coords", [("map", ("V", "Fz")), ("history", ("t",))])
 def test_cf_points(files, kind, coords):
     with h5netcdf.File(files[kind], "r") as f:
         attrs = {k: _text(v) for k, v in f.attrs.items()}
@@ -45,9 +46,31 @@ def test_cf_points(files, kind, coords):
                 assert len(np.atleast_1d(a["flag_values"])) == len(_text(a["flag_meanings"]).split()), name
             elif var.dtype.kind == "f":
                 assert "units" in a, name
-        if kind == "history":
-            t = f.variables["time"].attrs
-            assert _text(t["standard_name"]) == "time" and _text(t["units"]) == "s"
+        if kind == "history":  # seconds from the run's start: no calendar time (CF's 'time')
+            assert "time" not in f.variables
+            t = f.variables["t"].attrs
+            assert "standard_name" not in t and _text(t["units"]) == "s"
+
+
+@pytest.mark.parametrize("kind", ["map", "history"])
+def test_compliance_checker_finds_nothing(files, kind, tmp_path):
+    """The IOOS compliance-checker's CF suite, at the version the files claim: no finding of
+    any priority (high: errors such as a ``_FillValue`` on a coordinate or time units without
+    ``since``; medium: warnings; low: suggestions)."""
+    runner = pytest.importorskip("compliance_checker.runner",
+                                 reason="compliance-checker not installed (pip install .[test])")
+    from nlgshimmy.analysis.nonlinear.file_attrs import CONVENTIONS
+
+    runner.CheckSuite.load_all_available_checkers()
+    test = "cf:" + CONVENTIONS.removeprefix("CF-")
+    report = tmp_path / "report.json"
+    runner.ComplianceChecker.run_checker(str(files[kind]), [test], 0, "strict",
+                                         output_filename=str(report), output_format="json")
+    result = json.loads(report.read_text())[test]
+    assert result["testname"] == test and result["possible_points"] > 50  # the suite ran
+    found = {p: [(r["name"], r["msgs"]) for r in result[f"{p}_priorities"] if r["msgs"]]
+             for p in ("high", "medium", "low")}
+    assert found == {"high": [], "medium": [], "low": []}, found
 
 
 def test_atlas_refuses_another_models_or_parameters_map(files, tmp_path, capsys):

@@ -202,6 +202,6 @@ def test_netcdf_history_carries_units(tmp_path, compiled):
     m = compiled("nonlinear9")
     r = simulate(m, m.param_vector(V=40.0, Fz=5e4), SimulationOptions(t_end=0.5, window=0.25))
     with xr.open_dataset(r.save(tmp_path / "history.nc"), engine="h5netcdf") as ds:
-        assert ds["time"].attrs["units"] == "s" and ds["psi"].attrs["units"] == "rad"
+        assert ds["t"].attrs["units"] == "s" and ds["psi"].attrs["units"] == "rad"
         assert ds["eta_dot"].attrs["units"] == "m/s" and ds["out_F_gas"].attrs["units"] == "N"
         assert all("units" in ds[v].attrs for v in ds.data_vars)

@@ -18,6 +18,10 @@ from ..figures.axes import param_unit  # the parameter tables only, no matplotli
 
 #: statuses of a run (also the generated run routine's status codes, in this order)
 STATUSES = ("ok", "diverged", "failed", "state-limit")
+#: the time coordinate of ``history.nc`` [s from the run's start]: not ``time``, which CF (and
+#: compliance-checker) take for calendar time, needing ``units = "s since <date>"`` that a
+#: simulation has not (a date there would also make xarray decode the samples as dates)
+TIME_COORD = "t"
 
 if TYPE_CHECKING:  # the options class lives with the integrators (no import cycle)
     from .simulate import SimulationOptions
@@ -90,7 +94,8 @@ class SimulationResult:
         return response_metrics(self, options)
 
     def to_dataset(self):
-        """xarray Dataset with one variable per state and output (``out_<name>``) over ``time``,
+        """xarray Dataset with one variable per state and output (``out_<name>``) over ``t``
+        (:data:`TIME_COORD`),
         in the conventions of ``map.nc`` (:mod:`.file_attrs`): ``long_name``, ``units`` (SI,
         omitted if unknown) and ``comment`` on every variable; ``Conventions``, model and hash,
         ``p_<name>`` parameters, ``sim_<option>`` options and versions as global attributes."""
@@ -109,11 +114,11 @@ class SimulationResult:
 
         meaning = dict(zip(self.state_names, _pad(self.state_descriptions, len(self.state_names)),
                            strict=True))
-        data = {n: ("time", self.x[i], attrs_of(n, meaning[n] or f"state {n}", f"state {n} of model "
+        data = {n: (TIME_COORD, self.x[i], attrs_of(n, meaning[n] or f"state {n}", f"state {n} of model "
                                                 f"{self.model}")) for i, n in enumerate(self.state_names)}
         said = dict(zip(self.output_names, _pad(self.output_descriptions, len(self.output_names)),
                         strict=True))
-        data.update({f"out_{n}": ("time", self.y[i], attrs_of(n, said[n] or f"output {n}",
+        data.update({f"out_{n}": (TIME_COORD, self.y[i], attrs_of(n, said[n] or f"output {n}",
                                                               f"output {n} of model {self.model}, a "
                                                               f"function of the state"))
                      for i, n in enumerate(self.output_names)})
@@ -121,7 +126,7 @@ class SimulationResult:
             a = {"long_name": f"input {n}", "comment": f"parameter {n} following the input schedule "
                  f"(piecewise-linear between its knots); {sampled}"}
             unit = param_unit(n, self.family)
-            data[f"in_{n}"] = ("time", v, {**a, "units": unit} if unit else a)
+            data[f"in_{n}"] = (TIME_COORD, v, {**a, "units": unit} if unit else a)
         params = dict(zip(self.param_names, self.p, strict=True)) if self.p is not None else {}
         attrs = common_attrs(self.model, self.model_hash, self.family, params,
                              asdict(self.options) if self.options is not None else {},
@@ -131,12 +136,12 @@ class SimulationResult:
         attrs.update({f"n_{k}": int(v) for k, v in self.counters.items()})  # the integrator's work
         start = ("the initial state" if self.options is None
                  else f"the start sim_start = {self.options.start!r}")
-        time_attrs = {"standard_name": "time", "long_name": "time", "units": "s",
+        time_attrs = {"long_name": "time since the start of the run", "units": "s",
                       "comment": f"simulated time from {start} "
                       "(docs/simulation.md: 'paper' for a model with a stroke is the strut extended on its "
                       "top-out stop and the inputs applied as steps; otherwise the static equilibrium), "
                       "with psi(0) = sim_psi0"}
-        return xr.Dataset(data, coords={"time": ("time", self.t, time_attrs)}, attrs=attrs)
+        return xr.Dataset(data, coords={TIME_COORD: (TIME_COORD, self.t, time_attrs)}, attrs=attrs)
 
     def save(self, path: str | Path) -> Path:
         """Write ``.csv`` or ``.nc`` (NetCDF, h5netcdf, see :meth:`to_dataset`) by suffix.
