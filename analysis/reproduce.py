@@ -24,6 +24,7 @@ import numpy as np
 
 from .nonlinear.attractors import Start
 from .nonlinear.maps import ShimmyMap, common_points, plan_map, run_map
+from .nonlinear.metrics import SHIMMY
 from .nonlinear.simulate import SimulationOptions, simulate
 from .stage_progress import StageProgress
 
@@ -277,10 +278,12 @@ def _fig7(r: Reproducer) -> None:
     for case in ("case2", "case3"):
         name, _ = CASES[case]
         plan = plan_map(r.model(name), V, [r.s.fz_line], r.pset(case), sim=r.s.sim)
-        ds = run_map(plan, r.out / "maps" / f"fig7_{case}", workers=r.workers, scheduler=r.scheduler,
-                     progress=r.progress, desc=f"Fig. 7 line, {case_label(case)} ({name})",
-                     on_points=lambda n, name=name: r.advance(n, name)).dataset
-        curves[f"{name} ({case})"] = (V, ds["psi_amp"].values[:, 0], ds["delta_amp"].values[:, 0])
+        line = run_map(plan, r.out / "maps" / f"fig7_{case}", workers=r.workers, scheduler=r.scheduler,
+                       progress=r.progress, desc=f"Fig. 7 line, {case_label(case)} ({name})",
+                       on_points=lambda n, name=name: r.advance(n, name))
+        ds = line.dataset
+        settled = np.isin(line.labels()[:, 0], ("stable", *SHIMMY))  # not growing / decaying at t_end
+        curves[f"{name} ({case})"] = (V, ds["psi_amp"].values[:, 0], ds["delta_amp"].values[:, 0], settled)
         cmds.append(f"nlgshimmy map --model {name} {r.params_text(case)} "
                     f"--v-range {V[0]:g}:{V[-1]:g}:{V.size} --fz-range {r.s.fz_line:g}:{r.s.fz_line:g}:1 "
                     f"--out DIR/maps/fig7_{case}")
@@ -444,8 +447,12 @@ def write_index(r: Reproducer, elapsed: float) -> Path:
              "--quick) they are staircases and can show small spurious islands or closed loops (such as "
              "one near V = 55 m/s, Fz = 95 kN on the quick grid) that a finer grid removes. In each "
              "map's colour: its stable (no-shimmy) region shaded inside a solid line, its "
-             "rotational-dominant region hatched inside a dashed line (the legend draws each as drawn "
-             "and names overlaps); Fig. 15 has one panel per sub-case with Case 4's outlines in black.",
+             "rotational-dominant region hatched inside a dashed line, its growing / onset points dotted, "
+             "its diverged / failed points crossed; what a map leaves unmarked is its lateral-dominant "
+             "shimmy (the legend draws each as drawn and names overlaps); Fig. 15 has one panel per "
+             "sub-case with Case 4's outlines in black. Time-history panels name the class of their "
+             "run; Fig. 7 draws the points still growing or decaying at t_end as open circles (their "
+             "amplitude is where the response was then, not a settled one).",
              ""]
     for e in r.entries:
         lines += [f"## {e.figure}", "", f"- command: `{e.command}`" if e.command else "- command: (none)",

@@ -22,12 +22,14 @@ def plot_margin(margin, ax=None):
     ax.axhline(0.0, color="r", lw=0.7)
     ax.fill_between(margin.t, 0.0, m, where=np.nan_to_num(m) > 0, color="r", alpha=0.25,
                     label="linearly unstable (frozen inputs)")
+    if len(margin.crossings()):  # drawn in every panel by plot_input_run
+        ax.plot([], [], color="r", ls="--", lw=0.7, label="margin crosses zero (every panel)")
     ax.set_ylabel("max Re(lambda) [1/s]", fontsize=8)
     what = f"frozen-input margin, linearization of {margin.model}"
     note = textwrap.fill(f"({margin.note})", 120) if margin.note else ""
     ax.set_title(what + (f"\n{note}" if note else ""), fontsize=8)
     ax.grid(alpha=0.3)
-    if np.any(np.nan_to_num(m) > 0):
+    if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=7, loc="best")
     return ax
 

@@ -246,10 +246,33 @@ def _draw_map(ax, smap, label: str, color, hatch: str, handles: list, labels: li
     labels.append(f"{label}: rotational-dominant shimmy, hatched inside the dashed line"
                   + ("" if rotational else " (none)"))
     _draw_hatched(ax, smap, "onset", color, f"{label}: growing / onset (not settled, no shimmy class)")
+    _draw_no_result(ax, smap, color, label)
     if smap.multi_start:
         n = smap.dataset.sizes["start"]
         _draw_hatched(ax, smap, "multistable", color,
                       f"{label}: multistable ({n} starts: more than one attractor)")
+
+
+def _draw_no_result(ax, smap, color, label: str) -> bool:
+    """The map's diverged and failed points as crosses (they have no amplitude and no region:
+    left unmarked they would read as lateral-dominant shimmy); False if it has none."""
+    V, F, _ = _grid(smap, "psi_amp")
+    i, j = np.nonzero(np.isin(smap.labels(), ("diverged", "failed")))
+    if not i.size:
+        return False
+    ax.plot(V[i], F[j] / 1e3, "x", color=color, ms=5, mew=1.2, zorder=9, ls="none",
+            label=f"{label}: diverged / failed (no amplitude)")
+    return True
+
+
+#: the legend's words for what a region figure leaves unmarked (every other class is drawn)
+UNMARKED = "not marked in a map's colour: lateral-dominant shimmy of that map"
+
+
+def _unmarked_handle():
+    import matplotlib.patches as mpatches
+
+    return mpatches.Patch(facecolor="white", edgecolor="0.5", lw=0.6)
 
 
 def plot_region_boundaries(maps: dict, path: str | Path | None = None, linear=None, points=None,
@@ -303,6 +326,11 @@ def plot_region_boundaries(maps: dict, path: str | Path | None = None, linear=No
         if any(m.multi_start for m in maps.values()):
             handles.append(mpatches.Patch(hatch=REGION_HATCH["multistable"], **grey))
             labels.append("multistable (more than one attractor)")
+        handles.append(_unmarked_handle())
+        labels.append("not marked: lateral-dominant shimmy")
+        if any(np.isin(m.labels(), ("diverged", "failed")).any() for m in maps.values()):
+            handles.append(Line2D([], [], ls="none", marker="x", color="0.35", mew=1.2))
+            labels.append("diverged / failed (no amplitude)")
         if len(maps) > 1:
             handles += [Line2D([], [], color="k", lw=0.8), Line2D([], [], color="k", ls="dashed", lw=0.8)]
             labels += [f"{ref_label} (other panels, for comparison): stable-region outline",
@@ -332,6 +360,8 @@ def plot_region_boundaries(maps: dict, path: str | Path | None = None, linear=No
             handles.append(tuple(fills[:2]) if len(maps) == 2 else tuple(fills))
             labels.append("colours mixed where the stable regions overlap: stable in "
                           + (" and ".join(maps) if len(maps) == 2 else "several maps"))
+        handles.append(_unmarked_handle())
+        labels.append(UNMARKED if len(maps) > 1 else "not marked: lateral-dominant shimmy")
         if linear is not None and not isinstance(linear, dict):
             linear = {"linear model (Case 1)": linear}
         for k, (label, (v_lin, f_lin)) in enumerate((linear or {}).items()):
@@ -366,18 +396,33 @@ def plot_rotational_comparison(results: dict, path: str | Path | None = None, t_
 
 
 def plot_amplitude_vs_velocity(curves: dict, path: str | Path | None = None, title: str = ""):
-    """Fig 7 style: psi and delta amplitude against V; ``curves``: label -> (V, psi_amp, delta_amp)."""
+    """Fig 7 style: psi and delta amplitude against V; ``curves``: label -> (V, psi_amp,
+    delta_amp) or (V, psi_amp, delta_amp, settled). Points whose ``settled`` is False (the
+    response still growing or decaying at t_end: its amplitude is where it was then, not a
+    shimmy or rest amplitude) are drawn as open circles, named in the legend."""
+    from matplotlib.lines import Line2D
+
     plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     styles = ("-", "--", ":", "-.")
-    for k, (label, (V, a_psi, a_delta)) in enumerate(curves.items()):
-        axes[0].plot(V, a_psi, styles[k % 4], marker=".", label=label)
-        axes[1].plot(V, a_delta, styles[k % 4], marker=".", label=label)
+    unsettled = False
+    for k, (label, (V, a_psi, a_delta, *rest)) in enumerate(curves.items()):
+        open_ = ~np.asarray(rest[0], bool) if rest else np.zeros(np.size(V), bool)
+        unsettled |= bool(open_.any())
+        for ax, a in zip(axes, (a_psi, a_delta), strict=True):
+            line, = ax.plot(V, a, styles[k % 4], label=label)
+            a = np.asarray(a, float)
+            ax.plot(np.asarray(V)[~open_], a[~open_], "o", ms=3.5, color=line.get_color())
+            ax.plot(np.asarray(V)[open_], a[open_], "o", ms=5, mfc="white", color=line.get_color())
     for ax, what in zip(axes, ("rotational amplitude psi [rad]", "lateral amplitude delta [rad]"),
                         strict=True):
         ax.set(xlabel="V [m/s]", ylabel=what)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        handles, labels = ax.get_legend_handles_labels()
+        if unsettled:
+            handles.append(Line2D([], [], ls="none", marker="o", ms=5, mfc="white", color="0.3"))
+            labels.append("open: not settled at t_end (growing or decaying)")
+        ax.legend(handles, labels, fontsize=8)
     fig.suptitle(title or "shimmy amplitude against forward velocity")
     return _finish(fig, path)
 
@@ -399,8 +444,9 @@ def plot_point_histories(results: dict, path: str | Path | None = None,
         r = next(iter(by_label.values()))
         pv = dict(zip(r.param_names, r.p, strict=True))
         many = len(by_label) > 1
-        axes[0, col].set_title(f"point {point}: V = {pv['V']:.4g} m/s, Fz = {pv['Fz'] / 1e3:.4g} kN"
-                               + (f" ({len(by_label)} attractors)" if many else ""), fontsize=9)
+        what = f"{len(by_label)} attractors" if many else r.metrics().classification
+        axes[0, col].set_title(f"point {point}: {what}\nV = {pv['V']:.4g} m/s, Fz = {pv['Fz'] / 1e3:.4g} kN",
+                               fontsize=9)
         if many:
             axes[0, col].legend(fontsize=7, loc="upper right")
     fig.suptitle(title or f"time histories ({first.model})")
