@@ -71,6 +71,8 @@ def test_time_history_panels_name_the_class_of_their_run(compiled):
     assert r.metrics().classification == "stable"
     fig = nf.plot_point_histories({"A": r})
     assert fig.axes[0].get_title() == "point A: stable\nV = 30 m/s, Fz = 20 kN"
+    fig = nf.plot_rotational_comparison({"Case 2": r}, t_max=1.0)  # Fig. 14 bottom: first seconds
+    assert _texts(fig.axes[0].get_legend()) == ["Case 2: stable by t = 8 s"]
 
 
 def test_rollout_figure_names_its_dashed_lines():

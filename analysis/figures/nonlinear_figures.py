@@ -383,12 +383,14 @@ def plot_region_boundaries(maps: dict, path: str | Path | None = None, linear=No
 
 def plot_rotational_comparison(results: dict, path: str | Path | None = None, t_max: float = 4.0,
                                title: str = ""):
-    """Fig 14 bottom: psi over the first ``t_max`` seconds for several runs (label -> result)."""
+    """Fig 14 bottom: psi over the first ``t_max`` seconds for several runs (label -> result);
+    the legend names each run's class over its whole run (what the first seconds do not show)."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(8, 3.6))
     for label, r in results.items():
         keep = r.t <= t_max
-        ax.plot(r.t[keep], r.state("psi")[keep], lw=0.8, label=label)
+        ax.plot(r.t[keep], r.state("psi")[keep], lw=0.8,
+                label=f"{label}: {r.metrics().classification} by t = {r.t_stop:g} s")
     ax.set(xlabel="time [s]", ylabel="psi [rad]", title=title or "rotational response")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
