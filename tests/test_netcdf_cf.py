@@ -26,6 +26,19 @@ def files(tmp_path_factory):
     return {"map": out / "map" / "map.nc", "history": out / "sim" / "history.nc"}
 
 
+@pytest.fixture(scope="module")
+def more_files(tmp_path_factory):
+    """A multi-start map (start and attractor dimensions) and a history under time-varying
+    inputs (in_V, in_Fz): the other variables the writers make."""
+    from nlgshimmy.analysis.nonlinear.inputs import ROLLOUT_EXAMPLE
+
+    out = tmp_path_factory.mktemp("cf_more")
+    assert main(["map", "--model", "nonlinear5", *MAP, "--starts", "psi0=0.2", "--out", str(out / "ms")]) == 0
+    assert main(["simulate", "--model", "nonlinear5", "--inputs", str(ROLLOUT_EXAMPLE), "--t-end", "2",
+                 "--format", "nc", "--out", str(out / "in")]) == 0
+    return {"multi-start map": out / "ms" / "map.nc", "history with inputs": out / "in" / "history.nc"}
+
+
 def _text(value) -> str:
     return value.decode() if isinstance(value, bytes) else str(value)
 
@@ -52,8 +65,8 @@ def test_cf_points(files, kind, coords):
             assert "standard_name" not in t and _text(t["units"]) == "s"
 
 
-@pytest.mark.parametrize("kind", ["map", "history"])
-def test_compliance_checker_finds_nothing(files, kind, tmp_path):
+@pytest.mark.parametrize("kind", ["map", "history", "multi-start map", "history with inputs"])
+def test_compliance_checker_finds_nothing(request, kind, tmp_path):
     """The IOOS compliance-checker's CF suite, at the version the files claim: no finding of
     any priority (high: errors such as a ``_FillValue`` on a coordinate or time units without
     ``since``; medium: warnings; low: suggestions)."""
@@ -64,6 +77,7 @@ def test_compliance_checker_finds_nothing(files, kind, tmp_path):
     runner.CheckSuite.load_all_available_checkers()
     test = "cf:" + CONVENTIONS.removeprefix("CF-")
     report = tmp_path / "report.json"
+    files = request.getfixturevalue("files" if kind in ("map", "history") else "more_files")
     runner.ComplianceChecker.run_checker(str(files[kind]), [test], 0, "strict",
                                          output_filename=str(report), output_format="json")
     result = json.loads(report.read_text())[test]

@@ -241,7 +241,8 @@ def _sigint_ignored_in_children():
     """SIGINT ignored while the local cluster's processes start: they inherit that (spawned or
     forked), so Ctrl-C, which signals the whole process group, reaches only the map process,
     which cancels the tasks and closes the cluster (instead of a KeyboardInterrupt traceback
-    from every worker process). Not in a thread other than the main one (no signals there)."""
+    from every worker process). A Ctrl-C during the cluster's start (seconds) is ignored too.
+    Not in a thread other than the main one (no signals there)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
