@@ -53,6 +53,11 @@ CFLAGS = ("-O2", "-fPIC")
 #: -fno-math-errno: sqrt is one instruction (no errno branch); -ffp-contract=off: no level fuses a
 #: multiply and an add, so every target level gives the same bits (codegen/targets.py)
 RUN_CFLAGS = ("-fno-semantic-interposition", "-fno-math-errno", "-ffp-contract=off")
+#: added for the emitted right-hand side: -fopenmp-simd honours its lane loop's ``omp simd``
+#: (no OpenMP runtime); -fno-trapping-math lets the vectorizer if-convert the lane kernels'
+#: selects (the compiler may then evaluate both arms: the values are the same, only the
+#: floating-point exception flags, which nothing reads, may differ)
+RHS_CFLAGS = ("-fopenmp-simd", "-fno-trapping-math")
 #: -Bsymbolic: the run driver's calls of f_q, f_x, out, sw bind to this library's own
 #: functions even if another loaded library exports the same names
 LDFLAGS = ("-shared", "-Wl,-Bsymbolic")
@@ -202,8 +207,8 @@ def _sympy_version() -> str:
 
 
 def _flags_text() -> str:
-    return (f"cflags={CFLAGS};run_cflags={RUN_CFLAGS};ldflags={LDFLAGS};run={RUN_FUNCTIONS};"
-            f"parts={ANALYSIS_PARTS};levels={targets.LEVELS}")
+    return (f"cflags={CFLAGS};run_cflags={RUN_CFLAGS};rhs_cflags={RHS_CFLAGS};ldflags={LDFLAGS};"
+            f"run={RUN_FUNCTIONS};parts={ANALYSIS_PARTS};levels={targets.LEVELS}")
 
 
 def source_fingerprint() -> str:
@@ -573,7 +578,7 @@ def _build(sym, hash_: str, fingerprint: str, root: Path, derive_s: float) -> Ma
 def _run_sources(folder: Path, stem: str) -> list[tuple[Path, tuple[str, ...]]]:
     """(source, extra flags) of a library's run part: the generated run functions, the
     emitted right-hand side, the run driver and the CPU probe."""
-    return [(folder / f"{stem}.c", ()), (folder / f"{stem}_rhs.c", ()), (RUN_DRIVER, ()),
+    return [(folder / f"{stem}.c", ()), (folder / f"{stem}_rhs.c", RHS_CFLAGS), (RUN_DRIVER, ()),
             (targets.CPU_LEVEL_C, ())]
 
 
@@ -614,8 +619,8 @@ def _add_level(entry: ManifestEntry, level: str, folder: Path, stem: str, source
     tmpdir = Path(tempfile.mkdtemp(dir=folder, prefix=".build-"))
     try:
         objects = [tmpdir / f"{k}.o" for k in range(len(sources))]
-        _run_compilers([[cc, *CFLAGS, *RUN_CFLAGS, *_level_flags(level), "-c", "-o", str(o), str(src)]
-                        for (src, _), o in zip(sources, objects, strict=True)])
+        _run_compilers([[cc, *CFLAGS, *RUN_CFLAGS, *extra, *_level_flags(level), "-c", "-o", str(o), str(src)]
+                        for (src, extra), o in zip(sources, objects, strict=True)])
         so = _level_library(stem, level)
         _run_compilers([[cc, *LDFLAGS, "-o", str(tmpdir / so), *map(str, objects), "-lm"]])
         os.replace(tmpdir / so, folder / so)

@@ -25,7 +25,7 @@ from collections import Counter
 import casadi as ca
 
 #: bump when the emitted C changes for the same instructions: part of the content hash
-EMIT_VERSION = "1"
+EMIT_VERSION = "2"
 
 _UNARY = {
     ca.OP_NEG: "(-{0})", ca.OP_EXP: "exp({0})", ca.OP_LOG: "log({0})", ca.OP_SQRT: "sqrt({0})",
@@ -45,7 +45,7 @@ _BINARY = {
     ca.OP_LE: "({0}<={1})", ca.OP_EQ: "({0}=={1})", ca.OP_NE: "({0}!={1})",
     ca.OP_AND: "({0}&&{1})", ca.OP_OR: "({0}||{1})", ca.OP_FMOD: "fmod({0},{1})",
     ca.OP_COPYSIGN: "copysign({0},{1})", ca.OP_IF_ELSE_ZERO: "({0}?{1}:0.)",
-    ca.OP_FMIN: "fmin({0},{1})", ca.OP_FMAX: "fmax({0},{1})", ca.OP_ATAN2: "atan2({0},{1})",
+    ca.OP_FMIN: "nlg_fmin({0},{1})", ca.OP_FMAX: "nlg_fmax({0},{1})", ca.OP_ATAN2: "atan2({0},{1})",
     ca.OP_HYPOT: "hypot({0},{1})", ca.OP_REMAINDER: "remainder({0},{1})",
 }
 
@@ -89,10 +89,30 @@ def _literal(v: float) -> str:
     return repr(float(v))
 
 
-def emit_function(fun: ca.Function, name: str) -> str:
-    """C text of ``fun`` (an SX function) as ``int name(inputs..., outputs...)``."""
+#: the kernels with a lane variant ``<kernel>_l(args..., &bad)`` (codegen/kernels.h)
+_LANE_KERNELS = ("nlg_sin(", "nlg_cos(", "nlg_atan(", "nlg_pow(")
+
+
+def _lane_expr(expr: str) -> str:
+    """``expr`` with its kernel call made the lane variant's (one kernel per instruction)."""
+    for k in _LANE_KERNELS:
+        if expr.startswith(k):
+            return f"{k[:-1]}_l({expr[len(k):-1]},&bad)"
+    return expr
+
+
+def emit_function(fun: ca.Function, name: str, lanes: bool = False) -> str:
+    """C text of ``fun`` (an SX function) as ``int name(inputs..., outputs...)``.
+
+    ``lanes``: instead ``void name(inputs..., outputs..., int *bad)`` over NLG_LANES points at
+    once, every input and output laid out point-minor (element i of lane l at [i NLG_LANES + l]),
+    one loop the compiler vectorizes (``#pragma omp simd``); the lane kernels give the scalar
+    function's bits and set ``bad[l]`` where the scalar one would call libm."""
     if not fun.is_a("SXFunction"):
         raise EmitError(f"{fun.name()} is not an SX function")
+    def _at(j: int) -> str:
+        return f"{j}*NLG_LANES+l" if lanes else str(j)
+
     n = fun.n_instructions()
     ids = [fun.instruction_id(k) for k in range(n)]
     ins = [fun.instruction_input(k) for k in range(n)]
@@ -122,13 +142,13 @@ def emit_function(fun: ca.Function, name: str) -> str:
         op, args = ids[k], operands[k]
         if op == ca.OP_OUTPUT:
             oi, nz = outs[k]
-            lines.append(f"  r{oi}[{nz}] = {args[0]};")
+            lines.append(f"  r{oi}[{_at(nz)}] = {args[0]};")
             continue
         v = f"v{k}"
         if op == ca.OP_CONST:
             expr = _literal(const[v])
         elif op == ca.OP_INPUT:
-            expr = f"a{ins[k][0]}[{ins[k][1]}]"
+            expr = f"a{ins[k][0]}[{_at(ins[k][1])}]"
         elif op == ca.OP_DIV and args[1] in shared:
             r = f"q{args[1][1:]}"
             if r not in recips:
@@ -144,25 +164,46 @@ def emit_function(fun: ca.Function, name: str) -> str:
             expr = _BINARY[op].format(*args)
         else:
             raise EmitError(f"{fun.name()}: no C for CasADi operation {op}")
-        lines.append(f"  const double {v} = {expr};")
+        lines.append(f"  const double {v} = {_lane_expr(expr) if lanes else expr};")
     written = {tuple(outs[k]) for k in range(n) if ids[k] == ca.OP_OUTPUT}
-    lines += [f"  r{i}[{j}] = 0.;" for i in range(fun.n_out()) for j in range(fun.nnz_out(i))
+    lines += [f"  r{i}[{_at(j)}] = 0.;" for i in range(fun.n_out()) for j in range(fun.nnz_out(i))
               if (i, j) not in written]
     params = [f"const double *restrict a{i}" for i in range(fun.n_in())]
     params += [f"double *restrict r{i}" for i in range(fun.n_out())]
-    head = f"int {name}({', '.join(params)}) {{"
-    return "\n".join([head, *lines, "  return 0;", "}"]) + "\n"
+    if not lanes:
+        head = f"int {name}({', '.join(params)}) {{"
+        return "\n".join([head, *lines, "  return 0;", "}"]) + "\n"
+    head = f"void {name}({', '.join([*params, 'int *restrict bad_out'])}) {{"
+    loop = ["#pragma omp simd", "  for (int l = 0; l < NLG_LANES; l++) {", "  int bad = 0;"]
+    return "\n".join([head, *loop, *lines, "  bad_out[l] = bad;", "  }", "}"]) + "\n"
+
+
+#: the lane count of the lane right-hand side, from the target's vector unit: AVX-512 8 doubles,
+#: AVX2 4; 1 elsewhere (SSE2's 2 lanes measured slower than the scalar f, docs/codegen.md)
+LANES_C = """#ifndef NLG_LANES
+#if defined(__AVX512F__)
+#define NLG_LANES 8
+#elif defined(__AVX2__)
+#define NLG_LANES 4
+#else
+#define NLG_LANES 1
+#endif
+#endif
+"""
 
 
 def emitted_source(fun: ca.Function, name: str, kernels: str) -> tuple[str, bool]:
-    """(C file text, whether ``fun`` was emitted): the kernels and the function, or, when
-    ``fun`` has an operation without C here, a stub of the same name that returns 1."""
+    """(C file text, whether ``fun`` was emitted): the kernels, the function and its lane
+    variant ``<name>_lanes`` (with ``<name>_lanes_n``, its NLG_LANES), or, when ``fun`` has an
+    operation without C here, stubs of the same names (the scalar one returns 1)."""
+    args = ", ".join([f"const double *a{i}" for i in range(fun.n_in())]
+                     + [f"double *r{i}" for i in range(fun.n_out())])
     try:
-        body = emit_function(fun, name)
+        body = emit_function(fun, name) + "\n" + emit_function(fun, f"{name}_lanes", lanes=True)
         ok = True
     except EmitError:
-        args = ", ".join([f"const double *a{i}" for i in range(fun.n_in())]
-                         + [f"double *r{i}" for i in range(fun.n_out())])
-        body = f"int {name}({args}) {{ return 1; }}\n"
+        body = (f"int {name}({args}) {{ return 1; }}\n"
+                f"void {name}_lanes({args}, int *bad) {{ (void)bad; }}\n")
         ok = False
-    return f"{kernels}\n{body}\nconst int {name}_emitted = {int(ok)};\n", ok
+    return (f"{kernels}\n{LANES_C}\n{body}\nconst int {name}_emitted = {int(ok)};\n"
+            f"const int {name}_lanes_n = NLG_LANES;\n"), ok

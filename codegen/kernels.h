@@ -167,7 +167,7 @@ NLG_INLINE double nlg_kexp(double x) {
   double r = hi - lo, t = r * r;
   double c = r - t * (P1 + t * (P2 + t * (P3 + t * (P4 + t * P5))));
   double y = 1.0 - ((lo - (r * c) / (2.0 - c)) - hi);
-  uint64_t u = (uint64_t)((int64_t)kd + 1023) << 52;
+  uint64_t u = (uint64_t)(int64_t)((int32_t)kd + 1023) << 52;  /* |kd| <= 1022: 32 bits */
   double scale;
   memcpy(&scale, &u, sizeof scale);
   return y * scale;
@@ -180,6 +180,76 @@ NLG_INLINE double nlg_pow(double x, double y) {
   double z = y * nlg_klog(x);
   if (NLG_UNLIKELY(!(fabs(z) <= NLG_POW_MAX_EXP))) return nlg_libm_pow(x, y);
   return nlg_kexp(z);
+}
+
+/* fmax and fmin as selects (C's results, NaN ignored; of +0 and -0 either), so that the lane
+ * right-hand side, where a libm call would stop the vectorizer, gives the same bits */
+NLG_INLINE double nlg_fmax(double a, double b) { return (a > b || b != b) ? a : b; }
+NLG_INLINE double nlg_fmin(double a, double b) { return (a < b || b != b) ? a : b; }
+
+/* ---- lane kernels: the same results, without branches, for the SIMD-lane right-hand side ----
+ *
+ * nlg_*_l(x, &bad) returns bit for bit what nlg_*(x) returns wherever that kernel's fast path
+ * applies (every operation is the scalar kernel's, in its order; the branches become selects
+ * over values computed for every lane), and sets *bad where the scalar kernel would call libm:
+ * the caller recomputes such a lane with the scalar right-hand side. Integer work stays in 32
+ * bits so that SSE2 and AVX2 vectorize it too. tests/test_kernels.py checks both claims.
+ */
+NLG_INLINE double nlg_sin_l(double x, int *bad) {
+  double a = fabs(x), y, yt;
+  int small = a <= 0.7853981633974483, in = a <= NLG_TRIG_MAX;
+  *bad |= !in;
+  int n = nlg_rem_pio2(in ? x : 0.0, &y, &yt);
+  y = small ? x : y; yt = small ? 0.0 : yt; n = small ? 0 : n;
+  double s = nlg_ksin(y, yt), c = nlg_kcos(y, yt), r = (n & 1) ? c : s;
+  return (n & 2) ? -r : r;
+}
+
+NLG_INLINE double nlg_cos_l(double x, int *bad) {
+  double a = fabs(x), y, yt;
+  int small = a <= 0.7853981633974483, in = a <= NLG_TRIG_MAX;
+  *bad |= !in;
+  int n = nlg_rem_pio2(in ? x : 0.0, &y, &yt);
+  y = small ? x : y; yt = small ? 0.0 : yt; n = small ? 0 : n;
+  double s = nlg_ksin(y, yt), c = nlg_kcos(y, yt), r = (n & 1) ? s : c;
+  return ((n + 1) & 2) ? -r : r;
+}
+
+NLG_INLINE double nlg_atan_l(double x, int *bad) {
+  const double aT0 = 3.33333333333329318027e-01, aT1 = -1.99999999998764832476e-01,
+               aT2 = 1.42857142725034663711e-01, aT3 = -1.11111104054623557880e-01,
+               aT4 = 9.09088713343650656196e-02, aT5 = -7.69187620504482999495e-02,
+               aT6 = 6.66107313738753120669e-02, aT7 = -5.83357013379057348645e-02,
+               aT8 = 4.97687799461593236017e-02, aT9 = -3.65315727442169155270e-02,
+               aT10 = 1.62858201153657823623e-02;
+  double a = fabs(x), z, w, s1, s2;
+  int in = a < 7.378697629483821e19;
+  *bad |= !in;
+  a = in ? a : 1.0;
+  int b0 = a < 0.4375, b1 = a < 0.6875, b2 = a < 1.1875, b3 = a < 2.4375;
+  /* id: -1 below 0.4375, 0 below 0.6875, 1 below 1.1875, 2 below 2.4375, else 3 */
+  double num = b1 ? 2.0 * a - 1.0 : b2 ? a - 1.0 : b3 ? a - 1.5 : -1.0;
+  double den = b1 ? 2.0 + a : b2 ? a + 1.0 : b3 ? 1.0 + 1.5 * a : a;
+  double hi = b1 ? 4.63647609000806093515e-01 : b2 ? 7.85398163397448278999e-01
+            : b3 ? 9.82793723247329054082e-01 : 1.57079632679489655800e+00;
+  double lo = b1 ? 2.26987774529616870924e-17 : b2 ? 3.06161699786838301793e-17
+            : b3 ? 1.39033110312309984516e-17 : 6.12323399573676603587e-17;
+  a = b0 ? x : num / den;
+  z = a * a; w = z * z;
+  s1 = z * (aT0 + w * (aT2 + w * (aT4 + w * (aT6 + w * (aT8 + w * aT10)))));
+  s2 = w * (aT1 + w * (aT3 + w * (aT5 + w * (aT7 + w * aT9))));
+  double small = a - a * (s1 + s2);
+  z = hi - ((a * (s1 + s2) - lo) - a);
+  z = x < 0 ? -z : z;
+  return fabs(x) < 7.450580596923828e-09 ? x : b0 ? small : z;
+}
+
+NLG_INLINE double nlg_pow_l(double x, double y, int *bad) {
+  int ok = x >= 2.2250738585072014e-308 && x <= 1.7976931348623157e308 && fabs(y) <= 1e300;
+  double z = (ok ? y : 0.0) * nlg_klog(ok ? x : 1.0);
+  ok = ok && fabs(z) <= NLG_POW_MAX_EXP;
+  *bad |= !ok;
+  return nlg_kexp(ok ? z : 0.0);
 }
 
 #endif

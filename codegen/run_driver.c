@@ -421,68 +421,96 @@ static const double RAL2 = 1.14564, RAL3 = 0.6552168638155900;
 static const double RG1 = 0.57282, RG2 = -1.769193891319233, RG3 = 0.7592633437920482,
                     RG4 = -0.1049021087100450;
 
-/* One whole run. x0 [n], p [np]. Returns r->status. */
-int nlg_run(nlg_run_t *r, const double *x0, const double *p) {
-  int n = r->n, i;
+/* ---- one run as a lane: the integrator's state between step attempts ----
+ *
+ * A run is a lane: lane_open sets it up, and then every step attempt is lane_head (step size,
+ * limits, the end), the stages (dp_stages for a batch of explicit lanes, ros4_attempt for a
+ * stiff one) and lane_tail (error test, layers, samples, extrema, control), until one of them
+ * finishes the run (lane_close). nlg_run is one lane; nlg_run_batch advances up to
+ * nlg_rhs_lanes_n lanes in lockstep, so that the explicit stages of all of them evaluate f in
+ * one call of the SIMD-lane right-hand side, and refills a lane from its queue when its run
+ * ends. The lane right-hand side gives the scalar one's bits, so a run's result does not
+ * depend on the lanes it shared its steps with. */
+#define NLG_MAX_LANES 8
+
+typedef struct {
+  nlg_run_t *r;
   ctx_t c;
-  memset(&c, 0, sizeof c);
-  c.r = r; c.n = n; c.p0 = p; c.knot = 0;
+  double *mem, *qv;
+  int *piv, *side;
+  double *y, *y1, *ys, *k[8], *er, *dc, *xt, *vt, *f1, *f2, *ft, *sb0, *sb1, *sbt, *J, *W;  /* k[1..7] */
+  dense_t d;
+  double t, T, hmax, h, hctrl, errn, facold, h_explicit, jac_t, h_keep;
+  int st, use_layers, stiff, jac_ok, last_rejected, limited, clipped, bad, q_changed;
+  long iasti, nonsti, slow_stiff, quiet_until, knot_next;
+} lane_t;
+
+static const double HMIN_REL = 1e-14;
+
+static void lane_close(lane_t *L) {
+  nlg_run_t *r = L->r;
+  r->status = L->st;
+  r->h_last = L->h;
+  free(L->mem); free(L->piv); free(L->qv); free(L->side);
+  call_free(&L->c.cf); call_free(&L->c.cj); call_free(&L->c.co); call_free(&L->c.cs); call_free(&L->c.cq);
+  L->mem = NULL; L->piv = NULL; L->qv = NULL; L->side = NULL;
+}
+
+/* set up run r from x0 [n], p [np]; 1: ready for its first step, 0: already finished */
+static int lane_open(lane_t *L, nlg_run_t *r, const double *x0, const double *p) {
+  int n = r->n, i;
+  memset(L, 0, sizeof *L);
+  L->r = r; L->c.r = r; L->c.n = n; L->c.p0 = p; L->c.knot = 0; L->q_changed = 1;
   r->steps = r->rejected = r->f_evals = r->jac_evals = r->sw_evals = 0;
   r->layer_crossings = r->layer_rejects = r->stiff_steps = r->stiff_switches = 0;
   r->n_samples_done = 0; r->status = ST_OK; r->reason = R_NONE; r->which = -1; r->value = 0;
   r->t_stop = r->t0; r->h_last = 0;
   for (i = 0; i < r->n_ext; i++) r->ext_count[i] = 0;
-  if (n <= 0 || r->t_end <= r->t0 || r->rtol <= 0) { r->status = ST_FAILED; r->reason = R_BAD_INPUT; return r->status; }
+  if (n <= 0 || r->t_end <= r->t0 || r->rtol <= 0) { r->status = ST_FAILED; r->reason = R_BAD_INPUT; return 0; }
 
-  int nsw = r->nsw;
+  int nsw = r->nsw, msw = nsw > 0 ? nsw : 1;
   size_t nd = (size_t)n;
-  double *mem = (double *)calloc(nd * 30 + (size_t)r->np + 9 * (size_t)(nsw > 0 ? nsw : 1) + nd * nd * 2, sizeof(double));
-  int *piv = (int *)calloc(nd, sizeof(int));
-  int *side = (int *)calloc((size_t)(nsw > 0 ? nsw : 1), sizeof(int));  /* last side out of each layer */
+  L->mem = (double *)calloc(nd * 30 + (size_t)r->np + 9 * (size_t)msw + nd * nd * 2, sizeof(double));
+  L->piv = (int *)calloc(nd, sizeof(int));
+  L->side = (int *)calloc((size_t)msw, sizeof(int));  /* last side out of each layer */
   casadi_int nq = q_sparsity_out(0)[0];
-  double *qv = (double *)calloc((size_t)(nq > 0 ? nq : 1), sizeof(double));
-  int ok = mem && piv && qv && side;
-  ok = ok && call_init(&c.cf, f_q, f_q_work) && call_init(&c.cj, f_x, f_x_work) && call_init(&c.co, out, out_work)
-       && call_init(&c.cs, sw, sw_work) && call_init(&c.cq, q, q_work);
-  if (!ok) {
-    r->status = ST_FAILED; r->reason = R_NO_MEMORY;
-    free(mem); free(piv); free(qv); free(side);
-    call_free(&c.cf); call_free(&c.cj); call_free(&c.co); call_free(&c.cs); call_free(&c.cq);
-    return r->status;
-  }
-  double *y = mem, *y1 = y + nd, *ys = y1 + nd, *k1 = ys + nd, *k2 = k1 + nd, *k3 = k2 + nd, *k4 = k3 + nd;
-  double *k5 = k4 + nd, *k6 = k5 + nd, *k7 = k6 + nd, *er = k7 + nd, *dc = er + nd; /* dc: 5 n */
-  double *xt = dc + 5 * nd, *vt = xt + nd, *f1 = vt + nd, *f2 = f1 + nd;
-  double *ft = f2 + nd, *pw = ft + nd;  /* ft: df/dt under a schedule (Rosenbrock) */
-  double *sb0 = pw + r->np, *sb1 = sb0 + 3 * (nsw > 0 ? nsw : 1), *sbt = sb1 + 3 * (nsw > 0 ? nsw : 1);
-  double *J = sbt + 3 * (nsw > 0 ? nsw : 1), *W = J + nd * nd;
-  c.p = pw;
-  c.qv = qv;
-  memcpy(pw, p, sizeof(double) * (size_t)r->np);
-  params_at(&c, r->t0);
-  call3(&c.cq, c.p, NULL, NULL, c.qv);  /* the parameter-only terms, once (no schedule) */
-  memcpy(y, x0, sizeof(double) * nd);
+  L->qv = (double *)calloc((size_t)(nq > 0 ? nq : 1), sizeof(double));
+  int ok = L->mem && L->piv && L->qv && L->side;
+  ctx_t *c = &L->c;
+  ok = ok && call_init(&c->cf, f_q, f_q_work) && call_init(&c->cj, f_x, f_x_work) && call_init(&c->co, out, out_work)
+       && call_init(&c->cs, sw, sw_work) && call_init(&c->cq, q, q_work);
+  if (!ok) { L->st = ST_FAILED; r->reason = R_NO_MEMORY; lane_close(L); return 0; }
+  double *m = L->mem;
+  L->y = m; m += nd; L->y1 = m; m += nd; L->ys = m; m += nd;
+  for (i = 1; i <= 7; i++) { L->k[i] = m; m += nd; }
+  L->er = m; m += nd; L->dc = m; m += 5 * nd; L->xt = m; m += nd; L->vt = m; m += nd;
+  L->f1 = m; m += nd; L->f2 = m; m += nd; L->ft = m; m += nd;  /* ft: df/dt under a schedule */
+  c->p = m; m += r->np;
+  L->sb0 = m; m += 3 * msw; L->sb1 = m; m += 3 * msw; L->sbt = m; m += 3 * msw;
+  L->J = m; m += nd * nd; L->W = m;
+  c->qv = L->qv;
+  memcpy(c->p, p, sizeof(double) * (size_t)r->np);
+  params_at(c, r->t0);
+  call3(&c->cq, c->p, NULL, NULL, c->qv);  /* the parameter-only terms, once (no schedule) */
+  memcpy(L->y, x0, sizeof(double) * nd);
 
-  dense_t d;
-  d.c = dc;
-  double t = r->t0, T = r->t_end;
-  double hmax = r->hmax > 0 ? r->hmax : (T - r->t0);
-  double hmin_rel = 1e-14;
-  int st = ST_OK;
-  double h = r->h0;
-
+  double *y = L->y, *k1 = L->k[1], *dc = L->dc;
+  L->d.c = dc;
+  L->t = r->t0; L->T = r->t_end;
+  L->hmax = r->hmax > 0 ? r->hmax : (L->T - r->t0);
+  L->st = ST_OK;
   /* the sample at t0 (if requested) */
-  if (r->n_samples > 0 && r->t_samples[0] <= t) {
-    d.kind = 0; d.t = t; d.h = 0;
+  if (r->n_samples > 0 && r->t_samples[0] <= L->t) {
+    L->d.kind = 0; L->d.t = L->t; L->d.h = 0;
     for (i = 0; i < n; i++) { dc[i] = y[i]; dc[nd + i] = dc[2 * nd + i] = dc[3 * nd + i] = dc[4 * nd + i] = 0; }
-    st = write_samples(&c, &d);
-    if (st != ST_OK) goto done;
+    L->st = write_samples(c, &L->d);
+    if (L->st != ST_OK) { lane_close(L); return 0; }
   }
-  if (rhs(&c, t, y, k1)) { st = ST_FAILED; r->reason = R_NONFINITE; r->which = -3; goto done; }
-  st = check_states(r, y);
-  if (st != ST_OK) goto done;
+  if (rhs(c, L->t, y, k1)) { L->st = ST_FAILED; r->reason = R_NONFINITE; r->which = -3; lane_close(L); return 0; }
+  L->st = check_states(r, y);
+  if (L->st != ST_OK) { lane_close(L); return 0; }
   /* initial step (Hairer's HINIT, simplified) */
-  h = r->h0;
+  double h = r->h0;
   if (!(h > 0)) {
     double dn = 0, fn = 0;
     for (i = 0; i < n; i++) {
@@ -493,222 +521,367 @@ int nlg_run(nlg_run_t *r, const double *x0, const double *p) {
     h = (dn < 1e-5 || fn < 1e-5) ? 1e-6 : 0.01 * dn / fn;
     if (h > 1e-3) h = 1e-3;
   }
-  if (h > hmax) h = hmax;
-  int use_layers = r->layers && nsw > 0;
-  if (use_layers) {
-    switching(&c, t, y, k1, sb0);
+  if (h > L->hmax) h = L->hmax;
+  L->h = h;
+  L->use_layers = r->layers && nsw > 0;
+  if (L->use_layers) {
+    switching(c, L->t, y, k1, L->sb0);
     for (i = 0; i < nsw; i++)
-      if (fabs(sb0[i]) > r->layer_margin * sb0[nsw + i]) side[i] = sb0[i] > 0 ? 1 : -1;
+      if (fabs(L->sb0[i]) > r->layer_margin * L->sb0[nsw + i]) L->side[i] = L->sb0[i] > 0 ? 1 : -1;
   }
+  L->stiff = r->stiff_mode == 2;
+  L->facold = 1e-4;
+  L->jac_t = -1;
+  return 1;
+}
 
-  int stiff = r->stiff_mode == 2;
-  long iasti = 0, nonsti = 0, slow_stiff = 0, quiet_until = 0;
-  double facold = 1e-4, h_explicit = 0;
-  int jac_ok = 0;
-  double jac_t = -1;
-  int last_rejected = 0;
-  double h_keep = 0;           /* the controller's step before a layer was located */
-  long knot_next = 0;          /* first schedule knot after t */
+/* the start of a step attempt: its size (layers, knots, the end) and the step limits;
+ * 1: attempt it, 0: the run has finished (closed) */
+static int lane_head(lane_t *L) {
+  nlg_run_t *r = L->r;
+  double t = L->t, T = L->T, h = L->h;
+  if (!(t < T)) { lane_close(L); return 0; }
+  if (r->steps + r->rejected >= r->max_steps) {
+    L->st = near_limits(r, L->y) ? ST_DIVERGED : ST_FAILED; r->reason = R_MAX_STEPS; lane_close(L); return 0;
+  }
+  L->hctrl = h > L->h_keep ? h : L->h_keep;
+  double hl = L->use_layers ? layer_limit(r, L->sb0) : INFINITY;
+  L->limited = hl < h;
+  if (L->limited) h = hl;
+  L->clipped = 0;
+  /* land on the schedule's knots (its kinks): never step across one */
+  if (r->n_sched > 0) {
+    while (L->knot_next < r->n_knots && r->knot_t[L->knot_next] <= t * (1 + 1e-15)) L->knot_next++;
+    if (L->knot_next < r->n_knots && r->knot_t[L->knot_next] < T && t + h > r->knot_t[L->knot_next]) {
+      h = r->knot_t[L->knot_next] - t; L->limited = 1;
+    }
+  }
+  if (t + h >= T || t + 1.01 * h >= T) { h = T - t; L->clipped = 1; }
+  L->h = h;
+  if (h < HMIN_REL * fmax(fabs(t), 1.0)) {
+    L->st = near_limits(r, L->y) ? ST_DIVERGED : ST_FAILED; r->reason = R_STEP_UNDERFLOW; lane_close(L); return 0;
+  }
+  L->bad = 0;
+  return 1;
+}
 
-  while (t < T) {
-    if (r->steps + r->rejected >= r->max_steps) {
-      st = near_limits(r, y) ? ST_DIVERGED : ST_FAILED; r->reason = R_MAX_STEPS; goto done;
-    }
-    double hctrl = h > h_keep ? h : h_keep, hl = use_layers ? layer_limit(r, sb0) : INFINITY;
-    int limited = hl < h;
-    if (limited) h = hl;
-    int clipped = 0;
-    /* land on the schedule's knots (its kinks): never step across one */
-    if (r->n_sched > 0) {
-      while (knot_next < r->n_knots && r->knot_t[knot_next] <= t * (1 + 1e-15)) knot_next++;
-      if (knot_next < r->n_knots && r->knot_t[knot_next] < T && t + h > r->knot_t[knot_next]) {
-        h = r->knot_t[knot_next] - t; limited = 1;
-      }
-    }
-    if (t + h >= T || t + 1.01 * h >= T) { h = T - t; clipped = 1; }
-    if (h < hmin_rel * fmax(fabs(t), 1.0)) {
-      st = near_limits(r, y) ? ST_DIVERGED : ST_FAILED; r->reason = R_STEP_UNDERFLOW; goto done;
-    }
-    double errn;
-    int bad = 0;
-    if (!stiff) {
-      for (i = 0; i < n; i++) y1[i] = y[i] + h * A21 * k1[i];
-      bad |= rhs(&c, t + C2 * h, y1, k2);
-      for (i = 0; i < n; i++) y1[i] = y[i] + h * (A31 * k1[i] + A32 * k2[i]);
-      bad |= rhs(&c, t + C3 * h, y1, k3);
-      for (i = 0; i < n; i++) y1[i] = y[i] + h * (A41 * k1[i] + A42 * k2[i] + A43 * k3[i]);
-      bad |= rhs(&c, t + C4 * h, y1, k4);
+/* Dormand-Prince stage s (2..7) of a lane: its input (y1, or ys for stage 6) and time */
+static double dp_stage_input(lane_t *L, int s) {
+  int n = L->r->n, i;
+  double h = L->h, *y = L->y, *y1 = L->y1;
+  double *k1 = L->k[1], *k2 = L->k[2], *k3 = L->k[3], *k4 = L->k[4], *k5 = L->k[5], *k6 = L->k[6];
+  switch (s) {
+    case 2: for (i = 0; i < n; i++) y1[i] = y[i] + h * A21 * k1[i]; return C2;
+    case 3: for (i = 0; i < n; i++) y1[i] = y[i] + h * (A31 * k1[i] + A32 * k2[i]); return C3;
+    case 4: for (i = 0; i < n; i++) y1[i] = y[i] + h * (A41 * k1[i] + A42 * k2[i] + A43 * k3[i]); return C4;
+    case 5:
       for (i = 0; i < n; i++) y1[i] = y[i] + h * (A51 * k1[i] + A52 * k2[i] + A53 * k3[i] + A54 * k4[i]);
-      bad |= rhs(&c, t + C5 * h, y1, k5);
-      for (i = 0; i < n; i++) ys[i] = y[i] + h * (A61 * k1[i] + A62 * k2[i] + A63 * k3[i] + A64 * k4[i] + A65 * k5[i]);
-      bad |= rhs(&c, t + h, ys, k6);
-      for (i = 0; i < n; i++) y1[i] = y[i] + h * (A71 * k1[i] + A73 * k3[i] + A74 * k4[i] + A75 * k5[i] + A76 * k6[i]);
-      bad |= rhs(&c, t + h, y1, k7);
-      if (bad) errn = INFINITY;
-      else {
-        for (i = 0; i < n; i++) er[i] = h * (E1 * k1[i] + E3 * k3[i] + E4 * k4[i] + E5 * k5[i] + E6 * k6[i] + E7 * k7[i]);
-        errn = err_norm(r, er, y, y1);
+      return C5;
+    case 6:
+      for (i = 0; i < n; i++)
+        L->ys[i] = y[i] + h * (A61 * k1[i] + A62 * k2[i] + A63 * k3[i] + A64 * k4[i] + A65 * k5[i]);
+      return 1.0;
+    default:
+      for (i = 0; i < n; i++)
+        y1[i] = y[i] + h * (A71 * k1[i] + A73 * k3[i] + A74 * k4[i] + A75 * k5[i] + A76 * k6[i]);
+      return 1.0;
+  }
+}
+
+static void dp_error(lane_t *L) {
+  int n = L->r->n, i;
+  double h = L->h, **k = L->k;
+  if (L->bad) { L->errn = INFINITY; return; }
+  for (i = 0; i < n; i++)
+    L->er[i] = h * (E1 * k[1][i] + E3 * k[3][i] + E4 * k[4][i] + E5 * k[5][i] + E6 * k[6][i] + E7 * k[7][i]);
+  L->errn = err_norm(L->r, L->er, L->y, L->y1);
+}
+
+/* the lane right-hand side: NLG_LANES points per call, point-minor layout (codegen/emit.py) */
+extern void nlg_rhs_lanes(const double *x, const double *q, double *xdot, int *bad);
+extern const int nlg_rhs_lanes_n;
+/* fewer explicit lanes than this in a stage: the scalar f per lane is cheaper */
+#define NLG_VECTOR_MIN 3
+
+typedef struct {
+  int nl, n, nq;
+  double *x, *q, *xd;          /* [n nl], [nq nl], [n nl] */
+  int bad[NLG_MAX_LANES];
+} vec_t;
+
+/* the explicit stages of the lanes idx[0..m) (slot s of lanes[s] is its column in v) */
+static void dp_stages(lane_t *lanes, const int *idx, int m, vec_t *v) {
+  int s, e, i;
+  int vec = v && m >= NLG_VECTOR_MIN;
+  for (s = 2; s <= 7; s++) {
+    for (e = 0; e < m; e++) {
+      lane_t *L = &lanes[idx[e]];
+      double cs = dp_stage_input(L, s), *in = s == 6 ? L->ys : L->y1;
+      if (!vec) { L->bad |= rhs(&L->c, L->t + cs * L->h, in, L->k[s]); continue; }
+      if (L->r->n_sched > 0) {  /* time-varying parameters: their terms at this stage time */
+        params_at(&L->c, L->t + cs * L->h);
+        call3(&L->c.cq, L->c.p, NULL, NULL, L->c.qv);
+        L->q_changed = 1;
       }
-    } else {
-      /* Rosenbrock ROS4: W = I - h g J, Jacobian at the step start (reused after a rejection) */
-      if (!jac_ok || jac_t != t) {
-        params_at(&c, t);
-        r->jac_evals++;
-        call3(&c.cj, y, c.p, NULL, J);
-        jac_ok = all_finite(J, n * n); jac_t = t;
-        if (jac_ok && r->n_sched > 0) {  /* df/dt of the schedule (forward difference) */
-          double dt = 1e-7 * fmax(fabs(t), 1e-3);
-          jac_ok = !rhs(&c, t + dt, y, ft);
-          for (i = 0; i < n; i++) ft[i] = (ft[i] - k1[i]) / dt;
-        }
-      }
-      if (!jac_ok) errn = INFINITY;
-      else {
-        double hg = h * RG, h2 = h * h * RG;
-        int dft = r->n_sched > 0;
-        for (i = 0; i < n * n; i++) W[i] = -hg * J[i];
-        for (i = 0; i < n; i++) W[i + i * n] += 1.0;
-        if (lu_factor(W, piv, n)) errn = INFINITY;
-        else {
-          /* K1..K4 in k2..k5; F2, F3 in f1, f2 */
-          for (i = 0; i < n; i++) k2[i] = hg * k1[i] + (dft ? h2 * RG1 * ft[i] : 0);
-          lu_solve(W, piv, n, k2);
-          for (i = 0; i < n; i++) y1[i] = y[i] + RA21 * k2[i];
-          bad |= rhs(&c, t + RAL2 * h, y1, f1);
-          for (i = 0; i < n; i++) k3[i] = hg * f1[i] + RG * RC21 * k2[i] + (dft ? h2 * RG2 * ft[i] : 0);
-          lu_solve(W, piv, n, k3);
-          for (i = 0; i < n; i++) y1[i] = y[i] + RA31 * k2[i] + RA32 * k3[i];
-          bad |= rhs(&c, t + RAL3 * h, y1, f2);
-          for (i = 0; i < n; i++)
-            k4[i] = hg * f2[i] + RG * (RC31 * k2[i] + RC32 * k3[i]) + (dft ? h2 * RG3 * ft[i] : 0);
-          lu_solve(W, piv, n, k4);
-          for (i = 0; i < n; i++)
-            k5[i] = hg * f2[i] + RG * (RC41 * k2[i] + RC42 * k3[i] + RC43 * k4[i])
-                    + (dft ? h2 * RG4 * ft[i] : 0);
-          lu_solve(W, piv, n, k5);
-          for (i = 0; i < n; i++) {
-            y1[i] = y[i] + RM1 * k2[i] + RM2 * k3[i] + RM3 * k4[i] + RM4 * k5[i];
-            er[i] = RE1 * k2[i] + RE2 * k3[i] + RE3 * k4[i] + RE4 * k5[i];
-          }
-          errn = bad ? INFINITY : err_norm(r, er, y, y1);
-          /* f at the new point: the dense output's end slope and the next step's first stage */
-          if (errn <= 1.0 && rhs(&c, t + h, y1, k7)) errn = INFINITY;
-        }
-      }
+      int col = idx[e];
+      for (i = 0; i < v->n; i++) v->x[i * v->nl + col] = in[i];
+      if (L->q_changed) { for (i = 0; i < v->nq; i++) v->q[i * v->nl + col] = L->qv[i]; L->q_changed = 0; }
     }
-    double hnew;
-    if (errn <= 1.0) {
-      /* accepted by the error test: dense output, layer check, samples, extrema */
-      d.t = t; d.h = h;
-      /* r1..r4 from (y, h f(y), y1, h f(y1)); r5 = 0 (the cubic Hermite) for the Rosenbrock pair */
-      d.kind = stiff;
-      for (i = 0; i < n; i++) {
-        double ydiff = y1[i] - y[i], bspl = h * k1[i] - ydiff;
-        dc[i] = y[i]; dc[nd + i] = ydiff; dc[2 * nd + i] = bspl; dc[3 * nd + i] = -h * k7[i] + ydiff - bspl;
-        dc[4 * nd + i] = stiff ? 0.0
-                               : h * (D1 * k1[i] + D3 * k3[i] + D4 * k4[i] + D5 * k5[i] + D6 * k6[i] + D7 * k7[i]);
-      }
-      if (use_layers) {
-        switching(&c, t + h, y1, k7, sb1);
-        double th;
-        if (!limited && layer_jumped(&c, &d, sb0, sb1, xt, vt, sbt, &th)) {
-          r->layer_rejects++;
-          double hn = th * h;
-          double inner = INFINITY;
-          int j;
-          for (j = 0; j < nsw; j++) {
-            double sd = sb0[2 * nsw + j];
-            if (sd != 0) { double v = r->layer_step * sb0[nsw + j] / fabs(sd); if (v < inner) inner = v; }
-          }
-          if (hn < inner) hn = inner < h ? inner : 0.5 * h;
-          if (hn >= h) hn = 0.5 * h;
-          h_keep = hctrl;
-          h = hn;
-          continue;  /* redo from t with the shorter step; the controller's h is kept below */
-        }
-        int j;
-        /* a crossing: out of the layer on the other side from where it was entered (sign
-           changes inside the layer, e.g. while stuck, are not crossings) */
-        for (j = 0; j < nsw; j++) {
-          double s1 = sb1[j];
-          if (fabs(s1) > r->layer_margin * sb1[nsw + j]) {
-            int now = s1 > 0 ? 1 : -1;
-            if (side[j] != 0 && now != side[j]) r->layer_crossings++;
-            side[j] = now;
-          }
-        }
-      }
-      st = write_samples(&c, &d);
-      if (st == ST_OK) record_extrema(r, &d);
-      /* stiffness test on the explicit step (Hairer): h |lambda| from k7 - k6 over y1 - ys */
-      if (!stiff && r->stiff_mode == 1) {
-        double num = 0, den = 0;
-        for (i = 0; i < n; i++) {
-          double a = k7[i] - k6[i], b = y1[i] - ys[i];
-          num += a * a; den += b * b;
-        }
-        if (den > 0 && r->steps >= quiet_until) {
-          double hl2 = h * sqrt(num / den);
-          if (hl2 > 3.25) {
-            nonsti = 0;
-            if (++iasti >= 15) {
-              stiff = 1; r->stiff_switches++; iasti = 0; slow_stiff = 0; h_explicit = h; jac_ok = 0;
-            }
-          } else if (++nonsti >= 6) iasti = 0;
-        }
-      }
-      r->steps++;
-      if (d.kind == 1) r->stiff_steps++;
-      t = (clipped ? T : t + h);
-      if (r->n_sched > 0 && knot_next < r->n_knots && fabs(t - r->knot_t[knot_next]) <= 1e-14 * fmax(1.0, fabs(t)))
-        t = r->knot_t[knot_next];
-      memcpy(y, y1, sizeof(double) * nd);
-      memcpy(k1, k7, sizeof(double) * nd);  /* FSAL (both methods) */
-      if (use_layers) memcpy(sb0, sb1, sizeof(double) * 3 * (size_t)nsw);
-      if (st != ST_OK) goto done;
-      r->t_stop = t;
-      st = check_states(r, y);
-      if (st != ST_OK) goto done;
-      /* PI control (Hairer's dopri5, beta = 0.04) or elementary control for the 4(3) Rosenbrock pair */
-      double fac;
-      if (d.kind == 0) {
-        double fac11 = pow(fmax(errn, 1e-10), 0.2 - 0.04 * 0.75);
-        fac = fac11 / pow(facold, 0.04);
-        fac = fmax(0.1, fmin(5.0, fac / 0.9));
-        hnew = h / fac;
-        facold = fmax(errn, 1e-4);
+    if (!vec) continue;
+    nlg_rhs_lanes(v->x, v->q, v->xd, v->bad);
+    for (e = 0; e < m; e++) {
+      lane_t *L = &lanes[idx[e]];
+      int col = idx[e];
+      double *ks = L->k[s];
+      L->r->f_evals++;
+      if (v->bad[col]) {  /* outside a lane kernel's range: the scalar f (libm) for this lane */
+        L->bad |= nlg_rhs(s == 6 ? L->ys : L->y1, L->qv, ks) != 0;
       } else {
-        fac = 0.9 * pow(fmax(errn, 1e-10), -0.25);
-        hnew = h * fmin(5.0, fmax(0.2, fac));
+        for (i = 0; i < v->n; i++) ks[i] = v->xd[i * v->nl + col];
       }
-      if (last_rejected && hnew > h) hnew = h;
-      last_rejected = 0;
-      if (limited || clipped || h_keep > 0) hnew = fmax(hnew, hctrl);
-      h_keep = 0;  /* resume the controller's step after a layer */
-      if (hnew > hmax) hnew = hmax;
-      /* back from the implicit method when its steps are no longer than the explicit ones */
-      if (stiff && r->stiff_mode == 1) {
-        if (h < 2.0 * h_explicit) slow_stiff++; else slow_stiff = 0;
-        if (slow_stiff >= 20) {
-          stiff = 0; slow_stiff = 0; quiet_until = r->steps + 200; facold = 1e-4;
-          hnew = fmin(hnew, h_explicit);
-        }
-      }
-      h = hnew;
-      if (r->n_samples_done >= r->n_samples && t >= T) break;
-    } else {
-      r->rejected++;
-      if (!isfinite(errn)) hnew = 0.25 * h;
-      else if (!stiff) hnew = h / fmin(10.0, pow(errn, 0.2 - 0.04 * 0.75) / 0.9);
-      else hnew = h * fmax(0.2, 0.9 * pow(errn, -0.25));
-      last_rejected = 1;
-      h = hnew;
+      if (!all_finite(ks, v->n)) L->bad = 1;
     }
   }
-done:
-  r->status = st;
-  r->h_last = h;
-  free(mem); free(piv); free(qv); free(side);
-  call_free(&c.cf); call_free(&c.cj); call_free(&c.co); call_free(&c.cs); call_free(&c.cq);
-  return st;
+  for (e = 0; e < m; e++) dp_error(&lanes[idx[e]]);
+}
+
+/* a Rosenbrock ROS4 attempt: W = I - h g J, Jacobian at the step start (reused after a rejection) */
+static void ros4_attempt(lane_t *L) {
+  nlg_run_t *r = L->r;
+  ctx_t *c = &L->c;
+  int n = r->n, i, bad = 0;
+  double t = L->t, h = L->h, *y = L->y, *y1 = L->y1, *k1 = L->k[1], *ft = L->ft, *J = L->J, *W = L->W;
+  double *k2 = L->k[2], *k3 = L->k[3], *k4 = L->k[4], *k5 = L->k[5], *k7 = L->k[7], *f1 = L->f1, *f2 = L->f2;
+  if (!L->jac_ok || L->jac_t != t) {
+    params_at(c, t);
+    r->jac_evals++;
+    call3(&c->cj, y, c->p, NULL, J);
+    L->jac_ok = all_finite(J, n * n); L->jac_t = t;
+    if (L->jac_ok && r->n_sched > 0) {  /* df/dt of the schedule (forward difference) */
+      double dt = 1e-7 * fmax(fabs(t), 1e-3);
+      L->jac_ok = !rhs(c, t + dt, y, ft);
+      for (i = 0; i < n; i++) ft[i] = (ft[i] - k1[i]) / dt;
+    }
+  }
+  if (!L->jac_ok) { L->errn = INFINITY; return; }
+  double hg = h * RG, h2 = h * h * RG;
+  int dft = r->n_sched > 0;
+  for (i = 0; i < n * n; i++) W[i] = -hg * J[i];
+  for (i = 0; i < n; i++) W[i + i * n] += 1.0;
+  if (lu_factor(W, L->piv, n)) { L->errn = INFINITY; return; }
+  /* K1..K4 in k2..k5; F2, F3 in f1, f2 */
+  for (i = 0; i < n; i++) k2[i] = hg * k1[i] + (dft ? h2 * RG1 * ft[i] : 0);
+  lu_solve(W, L->piv, n, k2);
+  for (i = 0; i < n; i++) y1[i] = y[i] + RA21 * k2[i];
+  bad |= rhs(c, t + RAL2 * h, y1, f1);
+  for (i = 0; i < n; i++) k3[i] = hg * f1[i] + RG * RC21 * k2[i] + (dft ? h2 * RG2 * ft[i] : 0);
+  lu_solve(W, L->piv, n, k3);
+  for (i = 0; i < n; i++) y1[i] = y[i] + RA31 * k2[i] + RA32 * k3[i];
+  bad |= rhs(c, t + RAL3 * h, y1, f2);
+  for (i = 0; i < n; i++)
+    k4[i] = hg * f2[i] + RG * (RC31 * k2[i] + RC32 * k3[i]) + (dft ? h2 * RG3 * ft[i] : 0);
+  lu_solve(W, L->piv, n, k4);
+  for (i = 0; i < n; i++)
+    k5[i] = hg * f2[i] + RG * (RC41 * k2[i] + RC42 * k3[i] + RC43 * k4[i]) + (dft ? h2 * RG4 * ft[i] : 0);
+  lu_solve(W, L->piv, n, k5);
+  for (i = 0; i < n; i++) {
+    y1[i] = y[i] + RM1 * k2[i] + RM2 * k3[i] + RM3 * k4[i] + RM4 * k5[i];
+    L->er[i] = RE1 * k2[i] + RE2 * k3[i] + RE3 * k4[i] + RE4 * k5[i];
+  }
+  L->errn = bad ? INFINITY : err_norm(r, L->er, y, y1);
+  /* f at the new point: the dense output's end slope and the next step's first stage */
+  if (L->errn <= 1.0 && rhs(c, t + h, y1, k7)) L->errn = INFINITY;
+}
+
+/* the end of a step attempt: accept (dense output, layers, samples, extrema, stiffness,
+ * control) or reject; 1: the run goes on, 0: it has finished (closed) */
+static int lane_tail(lane_t *L) {
+  nlg_run_t *r = L->r;
+  ctx_t *c = &L->c;
+  int n = r->n, nsw = r->nsw, i;
+  size_t nd = (size_t)n;
+  double t = L->t, T = L->T, h = L->h, errn = L->errn, hnew;
+  double *y = L->y, *y1 = L->y1, *ys = L->ys, *dc = L->dc, **k = L->k;
+  dense_t *d = &L->d;
+  int stiff = L->stiff;
+  if (!(errn <= 1.0)) {
+    r->rejected++;
+    if (!isfinite(errn)) hnew = 0.25 * h;
+    else if (!stiff) hnew = h / fmin(10.0, pow(errn, 0.2 - 0.04 * 0.75) / 0.9);
+    else hnew = h * fmax(0.2, 0.9 * pow(errn, -0.25));
+    L->last_rejected = 1;
+    L->h = hnew;
+    return 1;
+  }
+  /* accepted by the error test: dense output, layer check, samples, extrema */
+  d->t = t; d->h = h;
+  /* r1..r4 from (y, h f(y), y1, h f(y1)); r5 = 0 (the cubic Hermite) for the Rosenbrock pair */
+  d->kind = stiff;
+  for (i = 0; i < n; i++) {
+    double ydiff = y1[i] - y[i], bspl = h * k[1][i] - ydiff;
+    dc[i] = y[i]; dc[nd + i] = ydiff; dc[2 * nd + i] = bspl; dc[3 * nd + i] = -h * k[7][i] + ydiff - bspl;
+    dc[4 * nd + i] = stiff ? 0.0
+                           : h * (D1 * k[1][i] + D3 * k[3][i] + D4 * k[4][i] + D5 * k[5][i] + D6 * k[6][i]
+                                  + D7 * k[7][i]);
+  }
+  if (L->use_layers) {
+    switching(c, t + h, y1, k[7], L->sb1);
+    double th;
+    if (!L->limited && layer_jumped(c, d, L->sb0, L->sb1, L->xt, L->vt, L->sbt, &th)) {
+      r->layer_rejects++;
+      double hn = th * h;
+      double inner = INFINITY;
+      int j;
+      for (j = 0; j < nsw; j++) {
+        double sd = L->sb0[2 * nsw + j];
+        if (sd != 0) { double v = r->layer_step * L->sb0[nsw + j] / fabs(sd); if (v < inner) inner = v; }
+      }
+      if (hn < inner) hn = inner < h ? inner : 0.5 * h;
+      if (hn >= h) hn = 0.5 * h;
+      L->h_keep = L->hctrl;
+      L->h = hn;
+      return 1;  /* redo from t with the shorter step; the controller's h is kept below */
+    }
+    int j;
+    /* a crossing: out of the layer on the other side from where it was entered (sign
+       changes inside the layer, e.g. while stuck, are not crossings) */
+    for (j = 0; j < nsw; j++) {
+      double s1 = L->sb1[j];
+      if (fabs(s1) > r->layer_margin * L->sb1[nsw + j]) {
+        int now = s1 > 0 ? 1 : -1;
+        if (L->side[j] != 0 && now != L->side[j]) r->layer_crossings++;
+        L->side[j] = now;
+      }
+    }
+  }
+  int st = write_samples(c, d);
+  if (st == ST_OK) record_extrema(r, d);
+  /* stiffness test on the explicit step (Hairer): h |lambda| from k7 - k6 over y1 - ys */
+  if (!stiff && r->stiff_mode == 1) {
+    double num = 0, den = 0;
+    for (i = 0; i < n; i++) {
+      double a = k[7][i] - k[6][i], b = y1[i] - ys[i];
+      num += a * a; den += b * b;
+    }
+    if (den > 0 && r->steps >= L->quiet_until) {
+      double hl2 = h * sqrt(num / den);
+      if (hl2 > 3.25) {
+        L->nonsti = 0;
+        if (++L->iasti >= 15) {
+          L->stiff = 1; r->stiff_switches++; L->iasti = 0; L->slow_stiff = 0; L->h_explicit = h; L->jac_ok = 0;
+        }
+      } else if (++L->nonsti >= 6) L->iasti = 0;
+    }
+  }
+  r->steps++;
+  if (d->kind == 1) r->stiff_steps++;
+  t = (L->clipped ? T : t + h);
+  if (r->n_sched > 0 && L->knot_next < r->n_knots && fabs(t - r->knot_t[L->knot_next]) <= 1e-14 * fmax(1.0, fabs(t)))
+    t = r->knot_t[L->knot_next];
+  L->t = t;
+  memcpy(y, y1, sizeof(double) * nd);
+  memcpy(k[1], k[7], sizeof(double) * nd);  /* FSAL (both methods) */
+  if (L->use_layers) memcpy(L->sb0, L->sb1, sizeof(double) * 3 * (size_t)nsw);
+  if (st != ST_OK) { L->st = st; lane_close(L); return 0; }
+  r->t_stop = t;
+  st = check_states(r, y);
+  if (st != ST_OK) { L->st = st; lane_close(L); return 0; }
+  /* PI control (Hairer's dopri5, beta = 0.04) or elementary control for the 4(3) Rosenbrock pair */
+  double fac;
+  if (d->kind == 0) {
+    double fac11 = pow(fmax(errn, 1e-10), 0.2 - 0.04 * 0.75);
+    fac = fac11 / pow(L->facold, 0.04);
+    fac = fmax(0.1, fmin(5.0, fac / 0.9));
+    hnew = h / fac;
+    L->facold = fmax(errn, 1e-4);
+  } else {
+    fac = 0.9 * pow(fmax(errn, 1e-10), -0.25);
+    hnew = h * fmin(5.0, fmax(0.2, fac));
+  }
+  if (L->last_rejected && hnew > h) hnew = h;
+  L->last_rejected = 0;
+  if (L->limited || L->clipped || L->h_keep > 0) hnew = fmax(hnew, L->hctrl);
+  L->h_keep = 0;  /* resume the controller's step after a layer */
+  if (hnew > L->hmax) hnew = L->hmax;
+  /* back from the implicit method when its steps are no longer than the explicit ones */
+  if (L->stiff && r->stiff_mode == 1) {
+    if (h < 2.0 * L->h_explicit) L->slow_stiff++; else L->slow_stiff = 0;
+    if (L->slow_stiff >= 20) {
+      L->stiff = 0; L->slow_stiff = 0; L->quiet_until = r->steps + 200; L->facold = 1e-4;
+      hnew = fmin(hnew, L->h_explicit);
+    }
+  }
+  L->h = hnew;
+  if (r->n_samples_done >= r->n_samples && t >= T) { lane_close(L); return 0; }
+  return 1;
+}
+
+/* how many lanes nlg_run_batch advances at once: the lane right-hand side's width (1 when the
+ * right-hand side is CasADi's, i.e. not emitted) */
+int nlg_batch_lanes(void) {
+  int nl = nlg_rhs_emitted ? nlg_rhs_lanes_n : 1;
+  return nl < 1 ? 1 : nl > NLG_MAX_LANES ? NLG_MAX_LANES : nl;
+}
+
+/* open runs from the queue into lanes[slot] until one needs a step; 0 when the queue is empty */
+static int refill(lane_t *lanes, int slot, nlg_run_t *runs, long count, long *next, const double *x0,
+                  const double *p) {
+  while (*next < count) {
+    long j = (*next)++;
+    nlg_run_t *r = &runs[j];
+    if (lane_open(&lanes[slot], r, x0 + j * (long)r->n, p + j * (long)r->np) && lane_head(&lanes[slot])) return 1;
+  }
+  return 0;
+}
+
+/* count runs (each with its own settings, samples and results), x0 [count n], p [count np]:
+ * advanced nlg_batch_lanes() at a time, a finished lane refilled from the queue in order.
+ * Every run's result equals nlg_run's for it. Returns the number of runs finished (count). */
+long nlg_run_batch(nlg_run_t *runs, long count, const double *x0, const double *p) {
+  lane_t lanes[NLG_MAX_LANES];
+  int live[NLG_MAX_LANES], idx[NLG_MAX_LANES];
+  int nl = nlg_batch_lanes(), s, m;
+  long next = 0;
+  if (count <= 0) return 0;
+  if (nl > count) nl = (int)count;
+  vec_t v, *vp = NULL;
+  memset(&v, 0, sizeof v);
+  int n = runs[0].n;
+  for (long j = 1; j < count; j++)
+    if (runs[j].n != n) nl = 1;  /* not one model's runs: no shared vectors */
+  if (nl >= NLG_VECTOR_MIN && nlg_rhs_lanes_n == nl) {
+    v.nl = nl; v.n = n; v.nq = (int)q_sparsity_out(0)[0];
+    v.x = (double *)calloc((size_t)(n * nl), sizeof(double));
+    v.q = (double *)calloc((size_t)((v.nq > 0 ? v.nq : 1) * nl), sizeof(double));
+    v.xd = (double *)calloc((size_t)(n * nl), sizeof(double));
+    if (v.x && v.q && v.xd) vp = &v;
+  }
+  for (s = 0; s < nl; s++) live[s] = refill(lanes, s, runs, count, &next, x0, p);
+  for (;;) {
+    for (s = 0, m = 0; s < nl; s++) if (live[s] && !lanes[s].stiff) idx[m++] = s;
+    if (m) dp_stages(lanes, idx, m, vp);
+    int any = 0;
+    for (s = 0; s < nl; s++) {
+      if (!live[s]) continue;
+      if (lanes[s].stiff) ros4_attempt(&lanes[s]);
+      if (!(lane_tail(&lanes[s]) && lane_head(&lanes[s]))) live[s] = refill(lanes, s, runs, count, &next, x0, p);
+      any |= live[s];
+    }
+    if (!any) break;
+  }
+  free(v.x); free(v.q); free(v.xd);
+  return count;
+}
+
+/* One whole run. x0 [n], p [np]. Returns r->status. */
+int nlg_run(nlg_run_t *r, const double *x0, const double *p) {
+  lane_t L;
+  if (lane_open(&L, r, x0, p) && lane_head(&L)) {
+    for (;;) {
+      if (L.stiff) ros4_attempt(&L);
+      else dp_stages(&L, (int[]){0}, 1, NULL);
+      if (!(lane_tail(&L) && lane_head(&L))) break;
+    }
+  }
+  return r->status;
 }

@@ -40,7 +40,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .metrics import SHIMMY, MetricOptions, ResponseMetrics
-from .simulate import SimulationOptions, simulate
+from .simulate import SimulationOptions, simulate_many
 
 #: classes of a settled outcome: the attractors a start can reach
 ATTRACTOR_CLASSES = ("stable", "rotational-dominant", "lateral-dominant", "diverged")
@@ -273,12 +273,10 @@ def run_starts(model, p, starts: Sequence[Start], sim: SimulationOptions | None 
     met = met or MetricOptions()
     if not starts:
         raise StartsError("run_starts: no start given")
-    results, metrics = [], []
-    for s in starts:
-        r = simulate(model, p, s.options(sim))
-        metrics.append(r.metrics(met))
-        if keep_results:
-            results.append(r)
+    runs = simulate_many(model, np.tile(np.asarray(p, dtype=float), (len(starts), 1)),
+                         [s.options(sim) for s in starts])  # the starts in SIMD lanes
+    metrics = [r.metrics(met) for r in runs]
+    results = runs if keep_results else []
     of, attractors = group_attractors([m.classification for m in metrics], [m.psi_amp for m in metrics],
                                       [m.delta_amp for m in metrics], [m.frequency for m in metrics], tol,
                                       met.stable_amplitude, [m.growth_rate for m in metrics])

@@ -37,8 +37,8 @@ from .attractors import AttractorTolerance, Start, attractor_arrays, with_primar
 from .file_attrs import common_attrs, flat_attrs, options_from_attrs
 from .history import STATUSES
 from .metrics import CLASSES, METRIC_DESCRIPTIONS, METRIC_NAMES, METRIC_UNITS, NO_SHIMMY, MetricOptions
-from .run_driver import COUNTER_NAMES
-from .simulate import SimulationOptions, simulate
+from .run_driver import COUNTER_NAMES, batch_lanes
+from .simulate import SimulationOptions, simulate_many
 from .sweep_backends import ChunkFailure, make_backend
 
 MAP_FILE = "map.nc"
@@ -148,9 +148,8 @@ def compute_chunk(manifest: str, chunk_id: int, P: np.ndarray, sim: SimulationOp
                     "start_status": np.zeros((k, n), np.int8),
                     "start_classification": np.zeros((k, n), np.int8),
                     "start_n_steps": np.zeros((k, n), np.int64)})
-    for i, p in enumerate(P):
-        for j, start in enumerate(runs):
-            r = simulate(model, p, start.options(sim))
+    for j, start in enumerate(runs):  # the points of a start together: SIMD lanes (simulate_many)
+        for i, r in enumerate(simulate_many(model, P, start.options(sim))):
             m = r.metrics(met)
             if starts:
                 out["start_metrics"][i, j] = m.values()
@@ -361,7 +360,7 @@ def _compute(plan: MapPlan, store: PartialStore | None, workers: int, scheduler:
     failures: list[str] = []
     if missing.size:
         n_par = max(workers, 1)
-        cs = chunk_size or int(max(1, min(64, math.ceil(missing.size / (8 * n_par)))))
+        cs = chunk_size or auto_chunk_size(missing.size, n_par, batch_lanes(plan.model))
         pieces = [missing[i:i + cs] for i in range(0, missing.size, cs)]
         backend = make_backend(workers, scheduler, dask_local, timeout)
         extra = plan.task_args()
@@ -387,6 +386,19 @@ def _compute(plan: MapPlan, store: PartialStore | None, workers: int, scheduler:
     shimmy.n_computed = int(missing.size)
     shimmy.failures = failures
     return shimmy
+
+
+#: most points per task: what a resume can lose, and ~90 MB of one start's samples at the defaults
+MAX_CHUNK = 64
+
+
+def auto_chunk_size(n_points: int, workers: int, lanes: int) -> int:
+    """Points per task: about 8 tasks per worker (progress, balance), but at least 4 lane
+    fills (the SIMD lanes of :func:`.simulate.simulate_many` stay busy) while every worker gets
+    a task, and at most MAX_CHUNK."""
+    cs = math.ceil(n_points / (8 * workers))
+    floor = min(4 * lanes, math.ceil(n_points / workers))
+    return int(max(1, min(MAX_CHUNK, max(cs, floor))))
 
 
 def _failed_records(k: int, plan: MapPlan) -> dict[str, np.ndarray]:

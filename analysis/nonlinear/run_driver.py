@@ -80,6 +80,14 @@ def _library(model):
                                   f"nlgshimmy (struct size); run `nlgshimmy regenerate --force`")
             fn.argtypes = [ctypes.POINTER(_Run), _D, _D]
             fn.restype = ctypes.c_int
+            try:
+                batch = lib.nlg_run_batch
+            except AttributeError:
+                raise DriverError(f"{model.name}: library {path} has no batched run routine; run "
+                                  f"`nlgshimmy regenerate --model {model.name} --force`") from None
+            batch.argtypes = [ctypes.POINTER(_Run), ctypes.c_long, _D, _D]
+            batch.restype = ctypes.c_long
+            lib.nlg_batch_lanes.restype = ctypes.c_int
             _LIBS[path] = lib
         return _LIBS[path]
 
@@ -127,52 +135,97 @@ def _ptr(a: np.ndarray | None, ctype=_D):
     return None if a is None else a.ctypes.data_as(ctype)
 
 
+class _Buffers:
+    """One run's ``_Run`` record and the arrays it points into (they must outlive the call)."""
+
+    def __init__(self, model, s: DriverSettings, inputs=None):
+        n, npar, ny = model.n_states, model.n_params, len(model.output_names)
+        nsw = len(getattr(model.entry, "switching_names", []) or [])
+        self.ny = ny
+        self.ts = ts = np.ascontiguousarray(s.t_samples, dtype=float)
+        k = ts.size
+        self.xs = np.zeros((k, n))
+        self.ys = np.zeros((k, max(ny, 1)))
+        self.atol = np.ascontiguousarray(s.atol, dtype=float)
+        self.xmax = np.ascontiguousarray(s.x_abs_max if s.x_abs_max is not None else np.full(n, np.inf),
+                                         float)
+        self.ymin = np.ascontiguousarray(s.y_min if s.y_min is not None else np.full(max(ny, 1), -np.inf),
+                                         float)
+        self.ext_idx = np.ascontiguousarray(s.ext_states, dtype=np.intc)
+        self.cap = cap = max(int(s.ext_cap), 1)
+        self.ext_t = np.zeros((max(self.ext_idx.size, 1), cap))
+        self.ext_x = np.zeros_like(self.ext_t)
+        self.ext_n = np.zeros(max(self.ext_idx.size, 1), dtype=np.int_)
+        self.record = _Run(
+            n=n, np=npar, ny=ny, nsw=nsw, t0=0.0, t_end=float(s.t_end), h0=float(s.h0),
+            hmax=float(s.hmax), rtol=float(s.rtol), atol=_ptr(self.atol), max_steps=int(s.max_steps),
+            stiff_mode=STIFF_MODES[s.stiff_mode], layers=int(bool(s.layers)),
+            layer_margin=float(s.layer_margin), layer_step=float(s.layer_step), n_samples=k,
+            t_samples=_ptr(ts), x_samples=_ptr(self.xs), y_samples=_ptr(self.ys),
+            x_abs_max=_ptr(self.xmax), divergence_factor=float(s.divergence_factor),
+            y_min=_ptr(self.ymin), n_ext=self.ext_idx.size, ext_index=_ptr(self.ext_idx, _I),
+            ext_t0=float(s.ext_t0), ext_cap=cap, ext_t=_ptr(self.ext_t), ext_x=_ptr(self.ext_x),
+            ext_count=_ptr(self.ext_n, _L))
+        self.schedule = None
+        if inputs is not None:
+            self.schedule = knots, idx, vals = schedule_arrays(model, inputs)
+            r = self.record
+            r.n_knots, r.n_sched = knots.size, idx.size
+            r.knot_t, r.sched_index, r.sched_values = _ptr(knots), _ptr(idx, _I), _ptr(vals)
+
+    def result(self, r: _Run) -> DriverResult:
+        """The results of the finished run ``r`` (this record, or its copy in a batch)."""
+        done = int(r.n_samples_done)
+        extrema = {}
+        for e, i in enumerate(self.ext_idx.tolist()):
+            c = int(self.ext_n[e])
+            if c <= self.cap:
+                extrema[i] = (self.ext_t[e, :c].copy(), self.ext_x[e, :c].copy())
+        counters = {name: int(getattr(r, name)) for name in COUNTER_NAMES}
+        return DriverResult(self.ts[:done].copy(), self.xs[:done].T.copy(),
+                            self.ys[:done, :self.ny].T.copy(), STATUSES[r.status], REASONS[r.reason],
+                            int(r.which), float(r.value), float(r.t_stop), counters, extrema)
+
+
 def run(model, p: np.ndarray, x0: np.ndarray, s: DriverSettings, inputs=None) -> DriverResult:
     """One run of the generated routine; ``inputs`` (duck-typed: ``t`` [k] s increasing,
     ``names`` parameter names, ``values`` [k, m]) makes those parameters piecewise linear in t."""
     lib = _library(model)
-    n, npar, ny = model.n_states, model.n_params, len(model.output_names)
-    nsw = len(getattr(model.entry, "switching_names", []) or [])
-    ts = np.ascontiguousarray(s.t_samples, dtype=float)
-    k = ts.size
-    xs = np.zeros((k, n))
-    ys = np.zeros((k, max(ny, 1)))
-    atol = np.ascontiguousarray(s.atol, dtype=float)
-    xmax = np.ascontiguousarray(s.x_abs_max if s.x_abs_max is not None else np.full(n, np.inf), float)
-    ymin = np.ascontiguousarray(s.y_min if s.y_min is not None else np.full(max(ny, 1), -np.inf), float)
-    ext_idx = np.ascontiguousarray(s.ext_states, dtype=np.intc)
-    cap = max(int(s.ext_cap), 1)
-    ext_t = np.zeros((max(ext_idx.size, 1), cap))
-    ext_x = np.zeros_like(ext_t)
-    ext_n = np.zeros(max(ext_idx.size, 1), dtype=np.int_)
-    r = _Run(n=n, np=npar, ny=ny, nsw=nsw, t0=0.0, t_end=float(s.t_end), h0=float(s.h0),
-             hmax=float(s.hmax), rtol=float(s.rtol), atol=_ptr(atol), max_steps=int(s.max_steps),
-             stiff_mode=STIFF_MODES[s.stiff_mode], layers=int(bool(s.layers)),
-             layer_margin=float(s.layer_margin), layer_step=float(s.layer_step), n_samples=k,
-             t_samples=_ptr(ts), x_samples=_ptr(xs), y_samples=_ptr(ys), x_abs_max=_ptr(xmax),
-             divergence_factor=float(s.divergence_factor), y_min=_ptr(ymin), n_ext=ext_idx.size,
-             ext_index=_ptr(ext_idx, _I), ext_t0=float(s.ext_t0), ext_cap=cap, ext_t=_ptr(ext_t),
-             ext_x=_ptr(ext_x), ext_count=_ptr(ext_n, _L))
-    keep = []  # arrays that must outlive the call
-    if inputs is not None:
-        knots, idx, vals = schedule_arrays(model, inputs)
-        keep += [knots, idx, vals]
-        r.n_knots, r.n_sched = knots.size, idx.size
-        r.knot_t, r.sched_index, r.sched_values = _ptr(knots), _ptr(idx, _I), _ptr(vals)
+    b = _Buffers(model, s, inputs)
     p = np.ascontiguousarray(p, dtype=float)
     x0 = np.ascontiguousarray(x0, dtype=float)
-    lib.nlg_run(ctypes.byref(r), _ptr(x0), _ptr(p))
-    done = int(r.n_samples_done)
-    extrema = {}
-    for e, i in enumerate(ext_idx.tolist()):
-        c = int(ext_n[e])
-        if c <= cap:
-            extrema[i] = (ext_t[e, :c].copy(), ext_x[e, :c].copy())
-    counters = {name: int(getattr(r, name)) for name in COUNTER_NAMES}
-    del keep
-    return DriverResult(ts[:done].copy(), xs[:done].T.copy(), ys[:done, :ny].T.copy(),
-                        STATUSES[r.status], REASONS[r.reason], int(r.which), float(r.value),
-                        float(r.t_stop), counters, extrema)
+    lib.nlg_run(ctypes.byref(b.record), _ptr(x0), _ptr(p))
+    return b.result(b.record)
+
+
+def batch_lanes(model) -> int:
+    """How many runs the model's run library advances at once in :func:`run_many`: the width
+    of its SIMD-lane right-hand side (8 with AVX-512, 4 with AVX2, 1 on other CPUs)."""
+    return int(_library(model).nlg_batch_lanes())
+
+
+def run_many(model, P: np.ndarray, X0: np.ndarray, s) -> list[DriverResult]:
+    """Runs at the parameters P [k, np] from the states X0 [k, n] with settings ``s`` (one
+    DriverSettings for all, or a sequence of k), in SIMD lanes (:func:`batch_lanes` at a time,
+    a finished lane refilled from the queue): one call of the library's ``nlg_run_batch``.
+    Each result equals :func:`run`'s for its row bit for bit (the lane right-hand side gives
+    the scalar one's bits)."""
+    lib = _library(model)
+    P = np.ascontiguousarray(P, dtype=float)
+    X0 = np.ascontiguousarray(X0, dtype=float)
+    k = P.shape[0]
+    if P.shape != (k, model.n_params) or X0.shape != (k, model.n_states):
+        raise ValueError(f"run_many: P has shape {P.shape} and X0 {X0.shape}; {model.name} needs "
+                         f"(k, {model.n_params}) and (k, {model.n_states})")
+    settings = [s] * k if isinstance(s, DriverSettings) else list(s)
+    if len(settings) != k:
+        raise ValueError(f"run_many: {len(settings)} settings for {k} runs")
+    if k == 0:
+        return []
+    bufs = [_Buffers(model, si) for si in settings]
+    records = (_Run * k)(*(b.record for b in bufs))
+    lib.nlg_run_batch(records, ctypes.c_long(k), _ptr(X0), _ptr(P))
+    return [b.result(r) for b, r in zip(bufs, records, strict=True)]
 
 
 def schedule_arrays(model, inputs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

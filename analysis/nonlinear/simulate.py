@@ -445,9 +445,8 @@ def sample_times(opts: SimulationOptions) -> np.ndarray:
     return np.concatenate(pieces)
 
 
-def _simulate_generated(model: CompiledModel, p: np.ndarray, x0: np.ndarray, opts: SimulationOptions,
-                        inputs) -> SimulationResult:
-    """One call of the library's run routine (:mod:`.run_driver`)."""
+def _driver_settings(model: CompiledModel, opts: SimulationOptions):
+    """The run routine's settings for ``opts`` (tolerances, limits, samples, extrema)."""
     from . import run_driver
 
     names = model.state_names
@@ -467,13 +466,17 @@ def _simulate_generated(model: CompiledModel, p: np.ndarray, x0: np.ndarray, opt
             ymin[model.output_names.index(name)] = lo
     ext = tuple(names.index(s) for s in EXTREMA_STATES if s in names)
     n_pieces = max(1, math.ceil(opts.t_end / opts.segment - 1e-9))
-    settings = run_driver.DriverSettings(
+    return run_driver.DriverSettings(
         t_end=opts.t_end, rtol=opts.reltol, atol=atol, max_steps=opts.max_steps * n_pieces,
         stiff_mode=opts.stiffness, layers=opts.layers, layer_margin=opts.layer_margin,
         layer_step=opts.layer_step, t_samples=sample_times(opts), x_abs_max=xmax,
         divergence_factor=lim.divergence_factor, y_min=ymin, ext_states=ext,
         ext_t0=opts.t_end - opts.window, ext_cap=int(opts.window * 4000) + 64)
-    r = run_driver.run(model, p, x0, settings, inputs)
+
+
+def _generated_result(model: CompiledModel, p: np.ndarray, r, opts: SimulationOptions, settings,
+                      inputs=None) -> SimulationResult:
+    names = model.state_names
     message = _driver_message(model, r, opts, settings)
     extrema = {names[i]: v for i, v in r.extrema.items()}
     return SimulationResult(model.name, list(names), list(model.output_names), r.t, r.x, r.y, r.status,
@@ -482,6 +485,55 @@ def _simulate_generated(model: CompiledModel, p: np.ndarray, x0: np.ndarray, opt
                             inputs=inputs if hasattr(inputs, "at") else None, **_model_info(model),
                             integrator="generated",
                             counters=r.counters, extrema=extrema)
+
+
+def _simulate_generated(model: CompiledModel, p: np.ndarray, x0: np.ndarray, opts: SimulationOptions,
+                        inputs) -> SimulationResult:
+    """One call of the library's run routine (:mod:`.run_driver`)."""
+    from . import run_driver
+
+    settings = _driver_settings(model, opts)
+    r = run_driver.run(model, p, x0, settings, inputs)
+    return _generated_result(model, p, r, opts, settings, inputs)
+
+
+def simulate_many(model: CompiledModel, P, options=None,
+                  max_memory: float = DEFAULT_MAX_MEMORY) -> list[SimulationResult]:
+    """:func:`simulate` at each row of P [k, np] from its default start; ``options``: one
+    SimulationOptions for every row or a sequence of k (e.g. one per start). The runs of the
+    generated integrator advance together in SIMD lanes (:func:`.run_driver.run_many`): each
+    result is the one :func:`simulate` gives, bit for bit. Rows with the CVODES integrator run
+    one :func:`simulate` each. ``max_memory`` [B] bounds each run's samples."""
+    from . import run_driver
+
+    P = np.atleast_2d(np.asarray(P, dtype=float))
+    if P.shape[1:] != (model.n_params,):
+        raise ValueError(f"parameter rows have shape {P.shape[1:]}, {model.name} needs ({model.n_params},)")
+    if options is None or isinstance(options, SimulationOptions):
+        options = [options or SimulationOptions()] * len(P)
+    options = list(options)
+    if len(options) != len(P):
+        raise ValueError(f"simulate_many: {len(options)} options for {len(P)} parameter rows")
+    results: list[SimulationResult | None] = [None] * len(P)
+    rows, starts, settings, known = [], [], [], {}
+    for i, (p, opts) in enumerate(zip(P, options, strict=True)):
+        if opts.integrator != "generated":
+            results[i] = simulate(model, p, opts, max_memory=max_memory)
+            continue
+        if id(opts) not in known:
+            check_memory(model, opts, max_memory)
+            known[id(opts)] = _driver_settings(model, opts)
+        try:
+            starts.append(initial_state(model, p, opts.psi0, opts.start, opts.delta0))
+        except (RuntimeError, np.linalg.LinAlgError) as exc:  # no static equilibrium: no run
+            results[i] = _not_started(model, p, opts, f"no static equilibrium: {exc}")
+            continue
+        rows.append(i)
+        settings.append(known[id(opts)])
+    runs = run_driver.run_many(model, P[rows], np.reshape(starts, (len(rows), model.n_states)), settings)
+    for i, r, s in zip(rows, runs, settings, strict=True):
+        results[i] = _generated_result(model, P[i], r, options[i], s)
+    return results
 
 
 def _driver_message(model: CompiledModel, r, opts: SimulationOptions, s) -> str:
