@@ -10,9 +10,12 @@ Headline: the n x n map on 2 workers (process pool, worker start-up included). M
 cost: the sub-grid map from the paper's start alone and with ``--starts`` (default the
 recommended psi0=0.01,0.05,0.2 delta0=0.01), serial, in the same process: runs per point,
 the time ratio and the ratio of integrator steps (deterministic), and the multistable points
-found. Usage: ``python bench/bench_map.py [--model coulomb9] [--n 50] [--n-per-run 10]
+found. SIMD lanes: the sub-grid's runs one by one (``simulate``) and in lanes
+(``simulate_many``, what maps use) in the same process, interleaved ``--repeat`` times: the
+time ratio, the lane width and vector unit, and whether every run is identical.
+Usage: ``python bench/bench_map.py [--model coulomb9] [--n 50] [--n-per-run 10]
 [--n-speedup N] [--dask] [--skip-baseline] [--starts "psi0=... delta0=..." | --starts none]
-[--only-starts]``.
+[--only-starts] [--only-lanes] [--repeat 3]``.
 """
 
 from __future__ import annotations
@@ -25,7 +28,8 @@ import numpy as np
 import nlgshimmy
 from nlgshimmy.analysis.nonlinear.attractors import RECOMMENDED_STARTS, parse_starts
 from nlgshimmy.analysis.nonlinear.maps import plan_map, run_map
-from nlgshimmy.analysis.nonlinear.simulate import SimulationOptions, simulate
+from nlgshimmy.analysis.nonlinear.run_driver import batch_lanes
+from nlgshimmy.analysis.nonlinear.simulate import SimulationOptions, simulate, simulate_many
 
 V_RANGE = (5.0, 100.0)
 FZ_RANGE = (1e4, 2e5)
@@ -72,6 +76,33 @@ def multi_start_cost(model, n: int, starts_text: str) -> None:
           f"{int(many.multistable().sum())} of {n * n} points multistable")
 
 
+def vector_unit(lanes: int) -> str:
+    return {8: "AVX-512, 8 doubles", 4: "AVX2, 4 doubles"}.get(lanes, "none: one run at a time")
+
+
+def lanes_vs_scalar(model, n: int, repeat: int) -> None:
+    """The n x n sub-grid serially: one simulate per point vs simulate_many (SIMD lanes)."""
+    P = np.array([model.param_vector(V=v, Fz=f) for v in np.linspace(*V_RANGE, n)
+                  for f in np.linspace(*FZ_RANGE, n)])
+    sim = SimulationOptions()
+    ts, tb = [], []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        one = [simulate(model, p, sim) for p in P]
+        t1 = time.perf_counter()
+        many = simulate_many(model, P, sim)
+        t2 = time.perf_counter()
+        ts.append(t1 - t0)
+        tb.append(t2 - t1)
+    same = sum(np.array_equal(a.x, b.x) and a.counters == b.counters for a, b in zip(one, many, strict=True))
+    f = sum(r.counters["f_evals"] for r in one)
+    stiff = sum(r.counters["stiff_steps"] for r in one) / max(1, sum(r.counters["steps"] for r in one))
+    lanes = batch_lanes(model)
+    print(f"LANES {model.name} {n}x{n}, {lanes} lanes ({vector_unit(lanes)}): one by one "
+          f"{min(ts):.2f} s, in lanes {min(tb):.2f} s (min of {repeat}); x{min(ts) / min(tb):.2f}; "
+          f"{same} of {n * n} runs identical; {f} f evaluations, {stiff:.1%} of steps stiff")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default="coulomb9")
@@ -84,9 +115,14 @@ def main() -> None:
     ap.add_argument("--starts", default=RECOMMENDED_STARTS,
                     help="extra starts of the multi-start cost line ('none': skip it)")
     ap.add_argument("--only-starts", action="store_true", help="only the multi-start cost line")
+    ap.add_argument("--only-lanes", action="store_true", help="only the SIMD-lanes line")
+    ap.add_argument("--repeat", type=int, default=3, help="interleaved repeats of the lanes line")
     a = ap.parse_args()
     m = nlgshimmy.load(a.model)
     k = a.n_per_run
+    lanes_vs_scalar(m, k, a.repeat)
+    if a.only_lanes:
+        return
     if a.starts != "none":
         multi_start_cost(m, k, a.starts)
     if a.only_starts:

@@ -50,7 +50,8 @@ def built(tmp_path, monkeypatch):
     monkeypatch.setattr(targets, "build_level", lambda cc: LEVEL)
     entry = build.ensure_built(_oscillator(), root=tmp_path)
     assert set(entry.targets) == {targets.BASELINE, LEVEL}
-    assert entry.targets[LEVEL]["cflags"][-2:] == ["-march=x86-64-v4", "-DNLG_TARGET_RANK=4"]
+    assert entry.targets[LEVEL]["cflags"][-3:] == ["-march=x86-64-v4", "-mprefer-vector-width=512",
+                                                   "-DNLG_TARGET_RANK=4"]
     return entry
 
 

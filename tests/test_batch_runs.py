@@ -1,0 +1,194 @@
+"""Runs in SIMD lanes (codegen/run_driver.c ``nlg_run_batch``, run_driver.run_many,
+simulate.simulate_many): the lane right-hand side gives the scalar one's bits at every
+vector width, and so every batched run equals its scalar run exactly (states, extrema,
+counters, status), whatever runs share its lanes."""
+
+from __future__ import annotations
+
+import ctypes
+import subprocess
+
+import numpy as np
+import pytest
+
+from nlgshimmy.analysis.nonlinear import run_driver
+from nlgshimmy.analysis.nonlinear.maps import MAX_CHUNK, auto_chunk_size
+from nlgshimmy.analysis.nonlinear.simulate import SimulationOptions, StateLimits, simulate, simulate_many
+from nlgshimmy.codegen import build, targets
+from nlgshimmy.model import model_names
+
+_D = ctypes.POINTER(ctypes.c_double)
+_INT = ctypes.POINTER(ctypes.c_int)
+
+
+def _levels_here() -> list[str]:
+    """Target levels this CPU runs whose lane widths differ (x86-64: AVX2 4, AVX-512 8)."""
+    if not targets.is_x86_64():
+        return [targets.BASELINE]
+    rank = targets._probe_rank(build.find_compiler(), str(targets.CPU_LEVEL_C))
+    return [lv for lv in targets.LEVELS if targets.rank(lv) <= rank]
+
+
+@pytest.fixture(scope="module")
+def lane_libraries(tmp_path_factory, compiled):
+    """(model, level) -> ctypes library of the model's emitted right-hand side compiled for that
+    level with the run part's flags (the run libraries hold one level only)."""
+    tmp = tmp_path_factory.mktemp("lanes")
+    cache: dict = {}
+
+    def get(name: str, level: str):
+        if (name, level) not in cache:
+            m = compiled(name)
+            src = next(m.library_path.parent.glob(f"{m.library_path.stem}_rhs.c"))
+            so = tmp / f"{name}_{level}.so"
+            flags = [*build.CFLAGS, *build.RUN_CFLAGS, *build.RHS_CFLAGS, *targets.flags(level)]
+            subprocess.run([build.find_compiler(), *flags, "-shared", "-o", str(so), str(src), "-lm"],
+                           check=True)
+            cache[name, level] = ctypes.CDLL(str(so))
+        return cache[name, level]
+
+    return get
+
+
+@pytest.mark.parametrize("name", model_names())
+def test_lane_rhs_gives_the_scalar_bits_at_every_level(compiled, lane_libraries, rng, name):
+    """nlg_rhs_lanes over NLG_LANES points equals nlg_rhs point by point, bit for bit, for
+    every vector width this CPU has; no lane of realistic points needs the libm fallback."""
+    from model_points import random_point
+
+    m = compiled(name)
+    q = m.casadi_function("q")
+    widths = set()
+    for level in _levels_here():
+        lib = lane_libraries(name, level)
+        nl = ctypes.c_int.in_dll(lib, "nlg_rhs_lanes_n").value
+        widths.add(nl)
+        assert ctypes.c_int.in_dll(lib, "nlg_rhs_emitted").value == 1
+        for _ in range(6):
+            pts = [random_point(m, rng) for _ in range(nl)]
+            X = np.ascontiguousarray(np.array([x for x, _ in pts]).T)          # [n, nl]
+            Q = np.ascontiguousarray(np.array([np.asarray(q(p)).ravel() for _, p in pts]).T)
+            out = np.zeros_like(X)
+            bad = np.zeros(nl, dtype=np.intc)
+            lib.nlg_rhs_lanes(X.ctypes.data_as(_D), Q.ctypes.data_as(_D), out.ctypes.data_as(_D),
+                              bad.ctypes.data_as(_INT))
+            assert not bad.any()
+            for j in range(nl):
+                ref = np.zeros(m.n_states)
+                xj, qj = X[:, j].copy(), Q[:, j].copy()
+                lib.nlg_rhs(xj.ctypes.data_as(_D), qj.ctypes.data_as(_D), ref.ctypes.data_as(_D))
+                np.testing.assert_array_equal(out[:, j], ref)
+    if targets.rank(_levels_here()[-1]) >= 3:
+        assert max(widths) >= 4   # the lane width follows the CPU's vector unit
+
+
+def test_lanes_flag_the_points_a_scalar_kernel_sends_to_libm(compiled, lane_libraries):
+    """A lane whose trig argument leaves the kernel's range is flagged (the driver then uses the
+    scalar f for it); its neighbours are not, and keep the scalar bits."""
+    m = compiled("nonlinear5")
+    level = _levels_here()[-1]
+    lib = lane_libraries("nonlinear5", level)
+    nl = ctypes.c_int.in_dll(lib, "nlg_rhs_lanes_n").value
+    p = m.param_vector()
+    x0 = m.equilibrium_guess(p) + 1e-3
+    X = np.ascontiguousarray(np.tile(x0[:, None], (1, nl)))
+    X[m.state_names.index("psi"), 0] = 1e3   # |psi| > 64 rad: libm's sin and cos
+    Q = np.ascontiguousarray(np.tile(np.asarray(m.casadi_function("q")(p)).ravel()[:, None], (1, nl)))
+    out, bad = np.zeros_like(X), np.zeros(nl, dtype=np.intc)
+    lib.nlg_rhs_lanes(X.ctypes.data_as(_D), Q.ctypes.data_as(_D), out.ctypes.data_as(_D),
+                      bad.ctypes.data_as(_INT))
+    assert bad[0] == 1 and not bad[1:].any()
+    for j in range(1, nl):
+        ref = np.zeros(m.n_states)
+        xj, qj = X[:, j].copy(), Q[:, j].copy()
+        lib.nlg_rhs(xj.ctypes.data_as(_D), qj.ctypes.data_as(_D), ref.ctypes.data_as(_D))
+        np.testing.assert_array_equal(out[:, j], ref)
+
+
+def _same(a, b):
+    assert a.status == b.status and a.message == b.message
+    assert a.counters == b.counters
+    np.testing.assert_array_equal(a.t, b.t)
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.y, b.y)
+    assert a.extrema.keys() == b.extrema.keys()
+    for k in a.extrema:
+        for u, v in zip(a.extrema[k], b.extrema[k], strict=True):
+            np.testing.assert_array_equal(u, v)
+
+
+def _grid(m, velocities, forces):
+    P = []
+    for v in velocities:
+        for f in forces:
+            P.append(m.param_vector(V=float(v), Fz=float(f)))
+    return np.array(P)
+
+
+def test_batched_coulomb9_map_equals_scalar_runs(compiled):
+    """A 6 x 6 coulomb9 map of the paper's protocol (30 s runs, touchdown, friction layers,
+    stiffness switching) in lanes: every run equals its scalar run exactly, and the metrics
+    (class, amplitudes) with it."""
+    m = compiled("coulomb9")
+    assert run_driver.batch_lanes(m) >= 1
+    P = _grid(m, np.linspace(5, 100, 6), np.linspace(1e4, 2e5, 6))
+    opts = SimulationOptions()
+    batched = simulate_many(m, P, opts)
+    classes = set()
+    for p, b in zip(P, batched, strict=True):
+        a = simulate(m, p, opts)
+        _same(a, b)
+        np.testing.assert_array_equal(a.metrics().values(), b.metrics().values())
+        classes.add(b.metrics().classification)
+    assert len(classes) >= 2   # the grid holds stable points and shimmy
+
+
+def test_batched_stiff_and_sharp_reversal_points(compiled):
+    """V = 72.9 m/s, Fz = 200 kN (stiff touchdown, sharp friction reversals) among other points
+    and among copies of itself: each run equals the scalar one."""
+    m = compiled("coulomb9")
+    P = _grid(m, [72.9, 72.9, 50.0, 72.9, 20.0, 72.9, 90.0, 72.9, 72.9], [2e5])
+    opts = SimulationOptions()
+    ref = simulate(m, P[0], opts)
+    assert ref.counters["stiff_steps"] > 0 and ref.counters["layer_crossings"] > 0
+    for p, b in zip(P, simulate_many(m, P, opts), strict=True):
+        _same(simulate(m, p, opts) if p[m.param_names.index("V")] != 72.9 else ref, b)
+
+
+def test_runs_with_their_own_settings_and_endings_share_lanes(compiled):
+    """Runs of different lengths, starts, stiffness modes and a run stopped at a state limit
+    share the lanes (a finished lane is refilled from the queue); each equals its scalar run."""
+    m = compiled("nonlinear9")
+    P = _grid(m, [20.0, 60.0, 90.0], [5e4, 1.5e5])
+    P = np.concatenate([P, P, P])
+    opts = []
+    for i in range(len(P)):
+        kw = dict(t_end=2.0 + 0.7 * i, window=1.0, psi0=0.02 + 0.01 * (i % 4),
+                  stiffness=("auto", "explicit", "implicit")[i % 3])
+        if i == 5:
+            kw["limits"] = StateLimits(state_abs_max={"psi": 0.021, "delta": 0.05})  # stops early
+        opts.append(SimulationOptions(**kw))
+    batched = simulate_many(m, P, opts)
+    assert batched[5].status == "state-limit"
+    for p, o, b in zip(P, opts, batched, strict=True):
+        _same(simulate(m, p, o), b)
+
+
+def test_simulate_many_checks_its_inputs(compiled):
+    m = compiled("nonlinear5")
+    with pytest.raises(ValueError, match="parameter rows"):
+        simulate_many(m, np.zeros((2, m.n_params + 1)))
+    with pytest.raises(ValueError, match="2 options for 3"):
+        simulate_many(m, np.tile(m.param_vector(), (3, 1)), [SimulationOptions()] * 2)
+    assert simulate_many(m, np.zeros((0, m.n_params))) == []
+
+
+@pytest.mark.parametrize("n, workers, lanes, expect", [
+    (100, 2, 8, 32),      # a small map: at least 4 lane fills per task
+    (36, 2, 8, 18),       # ... but every worker gets a task
+    (2500, 2, 8, MAX_CHUNK),
+    (5, 4, 8, 2),
+    (1000, 2, 1, 63),     # no lanes: ~8 tasks per worker
+])
+def test_auto_chunk_size(n, workers, lanes, expect):
+    assert auto_chunk_size(n, workers, lanes) == expect
