@@ -384,11 +384,18 @@ static int lu_factor(double *A, int *piv, int n) {
   return 0;
 }
 
+/* column by column (axpy on contiguous columns: no chain of dependent additions per row) */
 static void lu_solve(const double *A, const int *piv, int n, double *b) {
   int i, j;
   for (i = 0; i < n; i++) { int p = piv[i]; if (p != i) { double t = b[i]; b[i] = b[p]; b[p] = t; } }
-  for (i = 0; i < n; i++) for (j = 0; j < i; j++) b[i] -= A[i + j * n] * b[j];
-  for (i = n - 1; i >= 0; i--) { for (j = i + 1; j < n; j++) b[i] -= A[i + j * n] * b[j]; b[i] /= A[i + i * n]; }
+  for (j = 0; j < n; j++) {
+    const double bj = b[j], *col = A + j * n;
+    for (i = j + 1; i < n; i++) b[i] -= col[i] * bj;
+  }
+  for (j = n - 1; j >= 0; j--) {
+    const double *col = A + j * n, bj = b[j] /= col[j];
+    for (i = 0; i < j; i++) b[i] -= col[i] * bj;
+  }
 }
 
 /* Dormand-Prince 5(4) coefficients */
