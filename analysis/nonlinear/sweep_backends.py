@@ -81,9 +81,6 @@ def no_named_semaphores() -> None:
 def _init_worker(manifest_path: str, parent_pid: int | None = None) -> None:
     if parent_pid is not None:
         die_with_parent(parent_pid)
-    # Ctrl-C reaches the whole process group: the map process alone handles it (it stops the
-    # workers), so a worker neither reports its chunk as failed nor prints a traceback
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
     no_named_semaphores()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     worker_model(manifest_path)
