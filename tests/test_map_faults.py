@@ -317,6 +317,30 @@ def test_ctrl_c_leaves_no_semaphore_nor_traceback_and_the_map_resumes(tmp_path, 
     assert (out / "map.nc").exists()
 
 
+def test_an_interrupt_inside_casadi_stops_a_serial_run_instead_of_failing_its_chunk():
+    """Ctrl-C inside a CasADi call (the atlas's slices) surfaced as ``SystemError: <function
+    DM.__array__> returned a result with an exception set``: the serial backend counted the
+    chunk as failed and the run went on to write its results with exit 0."""
+    from nlgshimmy.cli import Terminated
+
+    calls = []
+
+    def task(manifest, cid, stop):
+        calls.append(cid)
+        try:
+            raise stop
+        except KeyboardInterrupt as exc:
+            raise SystemError("<function DM.__array__> returned a result with an exception set") from exc
+
+    for stop in (KeyboardInterrupt(), Terminated("signal 15")):  # the exit code stays 130 / 143
+        calls.clear()
+        with pytest.raises(KeyboardInterrupt) as caught:
+            list(sweep_backends.SerialBackend().run(task, "m", [(0, stop), (1, stop)]))
+        assert caught.value is stop and calls == [0]
+    (cid, outcome), = sweep_backends.SerialBackend().run(lambda m, c: 1 / 0, "m", [(0,)])
+    assert isinstance(outcome, sweep_backends.ChunkFailure)  # other errors still fail the chunk
+
+
 def test_sigkill_of_the_map_takes_its_workers_down(tmp_path):
     proc, left = _signal_map(tmp_path, signal.SIGKILL)
     assert proc.returncode == -9

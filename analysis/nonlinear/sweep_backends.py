@@ -86,6 +86,19 @@ def _init_worker(manifest_path: str, parent_pid: int | None = None) -> None:
     worker_model(manifest_path)
 
 
+def interrupt_in(exc: BaseException) -> KeyboardInterrupt | None:
+    """The Ctrl-C (KeyboardInterrupt, or the CLI's SIGTERM subclass of it) in the chain of
+    causes of ``exc``, None if there is none: CasADi, interrupted inside a call back into
+    Python, raises ``SystemError: ... returned a result with an exception set`` from it."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
 def _failure(exc: BaseException) -> ChunkFailure:
     text = str(exc).strip().splitlines()
     return ChunkFailure(f"{type(exc).__name__}: {text[-1] if text else ''}".rstrip(": "))
@@ -101,6 +114,9 @@ class SerialBackend:
             try:
                 outcome = task(manifest, chunk_id, *args)
             except Exception as exc:
+                stop = interrupt_in(exc)
+                if stop is not None:  # a Ctrl-C, not a failed chunk: stop as at one
+                    raise stop from None
                 outcome = _failure(exc)
             yield chunk_id, outcome
 
