@@ -153,3 +153,62 @@ def test_cycles_figure_draws_uncertain_stability_apart_from_unstable():
     assert {"-", "--", ":"} <= styles
     marked = [ln for ln in ax.lines if ln.get_marker() == "d" and len(ln.get_xdata()) == 1]
     assert len(marked) == 1 and marked[0].get_xdata()[0] == 3.0
+
+
+def test_probe_runs_go_on_only_while_unsettled(compiled, monkeypatch):
+    """nonlinear5 at (60.42 m/s, 113.6 kN) from psi0 = 0.95 rad: after 20 s the run is still
+    unsettled (growth 0.02 1/s), after 60 s it is on the lateral cycle; the probes' runs
+    (maps' tolerances, 20 s first) reach the same cycle as the full tight run (0.4 %), and a start
+    that has settled after 20 s is not run on."""
+    from nlgshimmy.analysis.bifurcation import settled_runs as S
+    from nlgshimmy.analysis.nonlinear.attractors import Start
+
+    m = compiled("nonlinear5")
+    p = m.param_vector(V=60.42, Fz=113636.0)
+    starts = (Start(0.95), Start(0.0, 0.2))
+    (short,) = S.attractors(m, p, starts[:1], S.replace(S.SIM, t_end=20.0))
+    assert short.kind == S.UNSETTLED
+    full = S.attractors(m, p, starts)
+    calls = []
+    original = S.simulate
+    monkeypatch.setattr(S, "simulate", lambda *a, **k: calls.append(1) or original(*a, **k))
+    probe = S.attractors(m, p, starts, S.PROBE_SIM, first=S.PROBE_FIRST)
+    assert [o.kind for o in probe] == [o.kind for o in full] == [S.CYCLE, S.CYCLE]
+    for a, b in zip(probe, full, strict=True):  # within the probes' SAME_CYCLE_RTOL (2 %)
+        assert a.delta_amp == pytest.approx(b.delta_amp, rel=0.01)
+        assert a.psi_amp == pytest.approx(b.psi_amp, rel=0.01)
+    assert len(calls) == 1  # only the psi0 start was run on: delta0 = 0.2 had settled
+
+
+def test_hopf_probes_only_next_to_hard_onsets(compiled):
+    """The probes 3 % beside a Hopf point look for a hard onset's large cycle: nonlinear5's
+    torsional point at 100 kN (V = 8.017 m/s) is supercritical and gets none; with
+    k_lambda = 3 the torsional point at 73.3 kN (V = 11.648 m/s) is subcritical and gets them."""
+    from types import SimpleNamespace
+
+    from nlgshimmy.model.parameters import load_parameter_set
+
+    m = compiled("nonlinear5")
+    soft = SimpleNamespace(value=8.0173, eigenvalue=complex(0.0, 2 * np.pi * 10.29))
+    assert A._soft_onset(m, m.param_vector(Fz=1e5), soft)
+    hard = SimpleNamespace(value=11.648, eigenvalue=complex(0.0, 2 * np.pi * 9.94))
+    q = m.param_vector(load_parameter_set("seed-table1-klambda3"))
+    q[m.param_names.index("Fz")] = 73333.3
+    assert not A._soft_onset(m, q, hard)
+
+
+def test_the_cycles_between_a_hopf_point_and_the_first_cycle_count():
+    """nonlinear5 at 79.1 kN: the lateral Hopf point is at V = 9.7646 m/s, the branch's first
+    cycle (1e-3 rad) at 9.7986: the grid point V = 9.7739 between them has the small stable
+    cycle (the atlas called it `no stable state found`). An end Hopf point likewise."""
+    from nlgshimmy.analysis.bifurcation.cycle_result import SpecialPoint
+
+    br = _branch([9.7986, 10.17, 10.85], [9e-4, 3e-3, 5e-3], [9.4e-4, 3.2e-3, 5.2e-3],
+                 stable=np.array([True, True, False]))
+    br.special = [SpecialPoint("hopf", 0, 9.7646, 0.064, [0.0, 0.0]),
+                  SpecialPoint("hopf", 2, 11.2, 0.064, [0.0, 0.0])]
+    v = np.array([9.7739, 10.0, 11.0, 11.3])
+    assert A.stable_cycle_modes(br, v) == [(0, "lateral"), (1, "lateral")]
+    (hit,) = A.cycles_at([br], 11.0, stable=False)  # the unstable end piece, shrinking to 0
+    assert hit[0] == "lateral" and 0 < hit[2] < 5.2e-3
+    assert A.cycles_at([br], 9.76) == []  # below the Hopf point: no cycle

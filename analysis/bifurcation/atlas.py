@@ -53,8 +53,9 @@ PROBES = 6
 #: a settled cycle is one of a branch's if its psi and delta amplitudes agree to this
 #: fraction of the larger one
 SAME_CYCLE_RTOL = 0.02
-#: probes also run this fraction of V below and above every Hopf point of a slice (hard
-#: onsets: a large cycle coexists with the stable equilibrium next to the point)
+#: probes also run this fraction of V below and above every Hopf point of a slice that is
+#: not supercritical (hard onsets: a large cycle coexists with the stable equilibrium next
+#: to the point)
 HOPF_PROBE_OFFSET = 0.03
 #: a run that has not settled but whose peaks vary by less than this still starts a branch
 #: (a small torus around a cycle: Newton finds the cycle, stable or not)
@@ -116,10 +117,26 @@ def _slice(model, p: np.ndarray, fz: float, v_range: tuple[float, float],
     if probes:
         lo_p, hi_p = v_range[0], v_range[1]
         vs = list(lo_p + (hi_p - lo_p) * (np.arange(probes) + 0.5) / probes)
-        vs += [c.value * (1 + s * HOPF_PROBE_OFFSET) for c in hopfs for s in (-1, 1)]
+        vs += [c.value * (1 + s * HOPF_PROBE_OFFSET) for c in hopfs
+               if not _soft_onset(model, q, c) for s in (-1, 1)]
         for v in sorted(x for x in vs if lo_p <= x <= hi_p):
             _probe(model, q, float(v), (lo, v_range[1]), settings, branches, notes)
     return fz, branches, notes
+
+
+def _soft_onset(model, q: np.ndarray, crossing) -> bool:
+    """The Hopf point at ``crossing`` (q's other parameters) is supercritical (l1 < 0): no
+    large cycle coexists with the stable equilibrium next to it, so it needs no probes of its
+    own (:data:`HOPF_PROBE_OFFSET`). False when the point cannot be refined."""
+    from .cycles import CycleError, nearest_hopf
+    from .hopf import SUPERCRITICAL
+
+    qv = q.copy()
+    qv[model.param_names.index("V")] = crossing.value
+    try:
+        return nearest_hopf(model, qv, "V", abs(crossing.eigenvalue.imag)).criticality == SUPERCRITICAL
+    except CycleError:
+        return False
 
 
 def _hopf_branch(model, q: np.ndarray, crossing, v_bounds: tuple[float, float],
@@ -157,13 +174,13 @@ def _probe(model, q: np.ndarray, v: float, v_bounds: tuple[float, float],
     """Settled runs from large disturbances at V = v; a cycle no branch holds starts two new
     branches (up and down in V) from the run."""
     from .cycles import CycleError, CycleProblem, continue_cycles, start_from_simulation
-    from .settled_runs import CYCLE, LARGE_STARTS, LIMITS, UNSETTLED, attractors
+    from .settled_runs import CYCLE, LARGE_STARTS, LIMITS, PROBE_FIRST, PROBE_SIM, UNSETTLED, attractors
 
     fz = float(q[model.param_names.index("Fz")])
     qv = q.copy()
     qv[model.param_names.index("V")] = v
     seen: list = []
-    for out in attractors(model, qv, LARGE_STARTS):
+    for out in attractors(model, qv, LARGE_STARTS, PROBE_SIM, first=PROBE_FIRST):
         if any(abs(out.psi_amp - o.psi_amp) <= SAME_CYCLE_RTOL * max(out.psi_amp, o.psi_amp)
                for o in seen):
             continue  # the same cycle as an earlier start's
@@ -198,27 +215,43 @@ def _probe(model, q: np.ndarray, v: float, v_bounds: tuple[float, float],
                              f"'{br.status}' at V = {br.parameter[-1]:g} ({br.message})")
 
 
+def segments(branch: CycleBranch) -> list[tuple[float, float, np.ndarray, np.ndarray, bool]]:
+    """(V_a, V_b [m/s], psi/delta amplitudes [2] at a and b [rad], stable) of every piece of
+    the branch between consecutive points (stable if both are), and between a located Hopf
+    point at either end and the branch point next to it: the family grows from zero
+    amplitude there, with that point's stability and mode (no bifurcation lies between a
+    Hopf point and the small start cycle, nor between the last cycle and the Hopf point a
+    branch ends on)."""
+    a, V, st = _psi_delta(branch), branch.parameter, branch.stable
+    out = [(V[i], V[i + 1], a[i], a[i + 1], bool(st[i] and st[i + 1]))
+           for i in range(len(branch) - 1) if V[i] != V[i + 1]]
+    for s in branch.special:
+        if s.kind != "hopf" or not s.located or not len(branch) or s.index not in (0, len(branch) - 1):
+            continue
+        # the start's Hopf point (index 0, before the first cycle) or the end's (after the last)
+        k = len(branch) - 1 if s.index == len(branch) - 1 else 0
+        if s.parameter != V[k]:
+            out.append((s.parameter, V[k], 0.0 * a[k], a[k], bool(st[k])))
+    return out
+
+
 def cycles_at(branches: list[CycleBranch], v: float, psi_amp: float | None = None,
               delta_amp: float | None = None, stable: bool = True) -> list[tuple[str, float, float]]:
     """(mode, psi amplitude, delta amplitude) [rad] of the branches' cycles at V = v,
-    interpolated between consecutive branch points (both stable with ``stable``); with
+    interpolated on the branches' :func:`segments` (stable ones only with ``stable``); with
     amplitudes given, only the cycles that match them (:data:`SAME_CYCLE_RTOL`)."""
     out = []
     for br in branches:
-        a = _psi_delta(br)
-        V, st = br.parameter, br.stable
-        for i in range(len(br) - 1):
-            if V[i] == V[i + 1] or not _within(v, V[i], V[i + 1]).all():
+        for va, vb, aa, ab, st in segments(br):
+            if (stable and not st) or not _within(v, va, vb).all():
                 continue
-            if stable and not (st[i] and st[i + 1]):
-                continue
-            w = min(max((v - V[i]) / (V[i + 1] - V[i]), 0.0), 1.0)
-            ps, de = (1 - w) * a[i] + w * a[i + 1]
+            w = min(max((v - va) / (vb - va), 0.0), 1.0)
+            ps, de = (1 - w) * aa + w * ab
             if psi_amp is not None:
                 # tolerance: SAME_CYCLE_RTOL, or the change over the step (the linear
                 # interpolation's error bound where the branch's points are far apart)
                 size = max(ps, de, psi_amp, delta_amp or 0.0)
-                tol = np.maximum(SAME_CYCLE_RTOL * size, np.abs(a[i + 1] - a[i]))
+                tol = np.maximum(SAME_CYCLE_RTOL * size, np.abs(ab - aa))
                 if (abs(ps - psi_amp) > tol[0] or abs(de - (delta_amp or 0.0)) > tol[1]):
                     continue
             out.append((cycle_mode(ps, de), float(ps), float(de)))
@@ -256,18 +289,17 @@ def _psi_delta(branch: CycleBranch) -> np.ndarray:
 
 def stable_cycle_modes(branch: CycleBranch, v: np.ndarray) -> list[tuple[int, str]]:
     """(index into ``v``, mode) of every stable cycle of the branch at the velocities ``v``
-    [m/s]: amplitudes interpolated between consecutive stable points, each cycle named by
+    [m/s]: amplitudes interpolated on its stable :func:`segments`, each cycle named by
     :func:`cycle_mode`."""
-    a, V, st = _psi_delta(branch), branch.parameter, branch.stable
     out = []
-    for i in range(len(branch) - 1):
-        if not (st[i] and st[i + 1]) or V[i] == V[i + 1]:
+    for va, vb, aa, ab, st in segments(branch):
+        if not st:
             continue
-        idx = np.flatnonzero(_within(v, V[i], V[i + 1]))
-        w = np.clip((v[idx] - V[i]) / (V[i + 1] - V[i]), 0.0, 1.0)
-        amps = (1 - w)[:, None] * a[i] + w[:, None] * a[i + 1]
+        idx = np.flatnonzero(_within(v, va, vb))
+        w = np.clip((v[idx] - va) / (vb - va), 0.0, 1.0)
+        amps = (1 - w)[:, None] * aa + w[:, None] * ab
         out += [(int(k), cycle_mode(ps, de)) for k, (ps, de) in zip(idx, amps, strict=True)]
-    return out
+    return sorted(set(out))
 
 
 @dataclass

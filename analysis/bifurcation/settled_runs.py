@@ -18,12 +18,13 @@ ends the run).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..nonlinear.attractors import Start, run_starts
-from ..nonlinear.simulate import SimulationOptions, StateLimits
+from ..nonlinear.attractors import PointAttractors, Start, group_attractors, run_starts
+from ..nonlinear.metrics import MetricOptions
+from ..nonlinear.simulate import SimulationOptions, StateLimits, simulate
 
 #: small and large disturbances (psi0, delta0 [rad] on the static equilibrium); 0.95 rad is
 #: inside the large torsional cycles' basin (they reach 1.08-1.47 rad on seed-table1-klambda3)
@@ -37,6 +38,13 @@ LIMITS = StateLimits(state_abs_max={"psi": math.pi, "delta": 1.0, "beta": 1.0, "
 #: the runs: 60 s from the static equilibrium, metrics over the last 4 s
 SIM = SimulationOptions(t_end=60.0, window=4.0, start="static", limits=LIMITS, reltol=1e-8,
                         abstol=1e-10)
+#: the probes' runs (:func:`.atlas._slice`): as SIM at the maps' tolerances, and by
+#: :func:`attractors`' ``first = PROBE_FIRST`` only the unsettled ones run the whole 60 s.
+#: Measured on the 116 probe points of the nonlinear5 window atlas: every run ends the same
+#: kind (equilibrium, cycle, unsettled) as with SIM, at 0.45x its cost; 115 of 232 runs
+#: have settled after 20 s. A cycle found is corrected on the collocation mesh anyway.
+PROBE_SIM = replace(SIM, reltol=1e-6, abstol=1e-8)
+PROBE_FIRST = 20.0
 #: outcome kinds
 EQUILIBRIUM, CYCLE, UNSETTLED, DIVERGED = "equilibrium", "cycle", "unsettled", "diverged"
 
@@ -73,9 +81,33 @@ def _modulation(t: np.ndarray, x: np.ndarray) -> float:
     return float(np.ptp(d[i]) / np.max(d[i])) if len(i) >= 4 else math.inf
 
 
-def attractors(model, p: np.ndarray, starts=STARTS, sim: SimulationOptions = SIM) -> list[Outcome]:
-    """Where each start settles at parameters ``p`` (module docstring)."""
-    pa = run_starts(model, p, starts, sim, keep_results=True)
+def attractors(model, p: np.ndarray, starts=STARTS, sim: SimulationOptions = SIM,
+               first: float | None = None) -> list[Outcome]:
+    """Where each start settles at parameters ``p`` (module docstring).
+
+    ``first`` [s]: run every start this long first and go on to ``sim.t_end`` (from where
+    it stopped, the same window at the end) only with the runs that have not settled by
+    then: a run already on the equilibrium or on a periodic cycle stays there.
+    """
+    if first is None or first >= sim.t_end:
+        return _outcomes(model, run_starts(model, p, starts, sim, keep_results=True))
+    outs = _outcomes(model, run_starts(model, p, starts, replace(sim, t_end=first),
+                                       keep_results=True))
+    rest = replace(sim, t_end=sim.t_end - first)
+    for k, o in enumerate(outs):
+        if o.kind == UNSETTLED:  # the rest of the run, from its end state
+            r = simulate(model, p, rest, x0=o.x_end)
+            m = r.metrics(MetricOptions())
+            of, atts = group_attractors([m.classification], [m.psi_amp], [m.delta_amp],
+                                        [m.frequency], None, MetricOptions().stable_amplitude,
+                                        [m.growth_rate])
+            outs[k] = _outcomes(model, PointAttractors((Start(*o.start),), (m,), tuple(atts),
+                                                       tuple(of), (r,)))[0]
+    return outs
+
+
+def _outcomes(model, pa: PointAttractors) -> list[Outcome]:
+    """The :class:`Outcome` of every run of a ``run_starts`` result (kept results)."""
     outs = []
     for s, m, r, k in zip(pa.starts, pa.metrics, pa.results, pa.attractor_of, strict=True):
         start = (s.psi0, s.delta0)
