@@ -17,6 +17,11 @@
    ntst-160 branch computed in the same run (``--no-reference`` skips that one), and its
    stable leg's delta amplitude at 80 kN against a 20 s time integration started on it.
 
+4. ``--probe-cost``: what the settled-run probes add to the atlas of the window: the
+   12-slice atlas on one core with ``--probes 0`` and with the default probes, alternately
+   ``--repeat`` times in one process (CPU times; the ratio is the claim, the machine's load
+   moves both alike).
+
 Run: ``taskset -c 0 python bench/bench_cycles.py`` (branch, one core),
 ``python bench/bench_cycles.py --atlas --model nonlinear5 --workers 2`` (``--probes 0``: the
 atlas from Hopf branches only, as before settled-run probes existed) and
@@ -145,6 +150,23 @@ def bench_atlas(model_name: str, workers: int, map_n: int, slices: int, probes: 
           f"ratio map/atlas {t_map / t_atlas:.1f} (wall), {c_map / c_atlas:.1f} (CPU)")
 
 
+def bench_probe_cost(model_name: str, repeat: int) -> None:
+    m = nlgshimmy.load(model_name)
+    p = m.param_vector()
+    stability_atlas(m, p, (20.0, 30.0), (8e4, 1e5), n_slices=2, n_v=5, probes=1)  # warm-up
+    cpu: dict[int, list[float]] = {0: [], PROBES: []}
+    for _ in range(repeat):
+        for probes in cpu:
+            c0 = time.process_time()
+            atlas = stability_atlas(m, p, V_RANGE, FZ_RANGE, n_slices=12, probes=probes)
+            cpu[probes].append(time.process_time() - c0)
+            print(f"{model_name} --probes {probes}: {cpu[probes][-1]:.1f} s CPU, regions "
+                  f"{atlas.counts()}", flush=True)
+    ratios = [a / b for a, b in zip(cpu[PROBES], cpu[0], strict=True)]
+    print(f"HEADLINE {model_name} atlas CPU with --probes {PROBES} / --probes 0: "
+          + ", ".join(f"{r:.2f}" for r in ratios) + f" (load {os.getloadavg()[0]:.1f})")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default="nonlinear5")
@@ -155,11 +177,16 @@ def main() -> None:
     ap.add_argument("--probes", type=int, default=PROBES,
                     help=f"settled-run probe velocities per slice (default {PROBES}; 0: Hopf branches only)")
     ap.add_argument("--coulomb9", action="store_true", help="the coulomb9 goal branch")
+    ap.add_argument("--probe-cost", action="store_true",
+                    help="the atlas's CPU with and without the settled-run probes, one process")
+    ap.add_argument("--repeat", type=int, default=2, help="with --probe-cost: rounds")
     ap.add_argument("--no-reference", action="store_true",
                     help="with --coulomb9: skip the uniform ntst-160 reference branch")
     a = ap.parse_args()
     if a.coulomb9:
         bench_coulomb9(not a.no_reference)
+    elif a.probe_cost:
+        bench_probe_cost(a.model, a.repeat)
     elif a.atlas:
         bench_atlas(a.model, a.workers, a.map_n, a.slices, a.probes)
     else:

@@ -212,3 +212,34 @@ def test_the_cycles_between_a_hopf_point_and_the_first_cycle_count():
     (hit,) = A.cycles_at([br], 11.0, stable=False)  # the unstable end piece, shrinking to 0
     assert hit[0] == "lateral" and 0 < hit[2] < 5.2e-3
     assert A.cycles_at([br], 9.76) == []  # below the Hopf point: no cycle
+
+
+def test_two_fold_curves_stopped_at_one_place_are_said_to_be_one():
+    """coulomb9's lateral fold curve stops at (6.25 m/s, 124.1 kN) coming from V = 100 m/s, and
+    its low-V piece from the V = 5 m/s edge stops at (6.32 m/s, 123.3 kN): a note joins them."""
+    vr, fr = (5.0, 100.0), (1e4, 2e5)
+    a = dict(_fold([100.0, 6.25], [1.04e5, 1.241e5], start=[16.75, 79.09e3]),
+             ends=["V = 100 m/s edge", "stopped at V = 6.25 m/s, Fz = 124.1 kN: step_too_small"])
+    b = dict(_fold([5.0, 6.323], [1.341e5, 1.233e5], start=[5.371, 130.9e3]),
+             ends=["V = 5 m/s edge", "stopped at V = 6.323 m/s, Fz = 123.3 kN: step_too_small"])
+    far = dict(_fold([50.0, 60.0], [1.5e5, 1.6e5]), ends=["stopped at V = 50 m/s", "x"])
+    notes: list[str] = []
+    A._broken_curves([a, b, far], vr, fr, notes)
+    assert len(notes) == 1 and "one curve" in notes[0] and "0.8 kN apart" in notes[0]
+
+
+def test_no_probe_where_stable_cycles_of_both_modes_are_known(compiled, monkeypatch):
+    """nonlinear5 at 165.5 kN, V 20-40 m/s: the torsional Hopf branch is stable there; the
+    probe at 25 m/s finds the lateral family (stable over the window); at 35 m/s both modes'
+    stable cycles are then known and no probe runs (the region is `two stable cycles`
+    whatever it would find)."""
+    from nlgshimmy.analysis.bifurcation.cycles import CycleSettings
+
+    m = compiled("nonlinear5")
+    calls = []
+    original = A._probe
+    monkeypatch.setattr(A, "_probe", lambda model, q, v, *a: calls.append(v) or original(model, q, v, *a))
+    _, brs, _ = A._slice(m, m.param_vector(), 165454.5, (20.0, 40.0),
+                         CycleSettings(ntst=30, h0=0.05, h_max=0.4, max_steps=60), probes=2)
+    assert calls == [25.0]
+    assert {mode for mode, *_ in A.cycles_at(brs, 35.0)} == {"torsional", "lateral"}

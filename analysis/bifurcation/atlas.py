@@ -120,6 +120,10 @@ def _slice(model, p: np.ndarray, fz: float, v_range: tuple[float, float],
         vs += [c.value * (1 + s * HOPF_PROBE_OFFSET) for c in hopfs
                if not _soft_onset(model, q, c) for s in (-1, 1)]
         for v in sorted(x for x in vs if lo_p <= x <= hi_p):
+            # stable cycles of both modes known: whatever a probe finds, the region here is
+            # `two stable cycles` or `bistable` already
+            if {mode for mode, *_ in cycles_at(branches, float(v))} >= {"torsional", "lateral"}:
+                continue
             _probe(model, q, float(v), (lo, v_range[1]), settings, branches, notes)
     return fz, branches, notes
 
@@ -644,7 +648,29 @@ def _fold_curves(model, lpcs: list, v_range, fz_range, notes: list[str]) -> list
                              f"Fz = {f / 1e3:.4g} kN stopped inside the window at V = {v_end:.4g} "
                              f"m/s, Fz = {f_end / 1e3:.4g} kN: {why}")
         folds.append(rec)
-    return _drop_covered(folds, v_range, fz_range, notes)
+    folds = _drop_covered(folds, v_range, fz_range, notes)
+    _broken_curves(folds, v_range, fz_range, notes)
+    return folds
+
+
+def _broken_curves(folds: list[dict], v_range, fz_range, notes: list[str]) -> None:
+    """A note for every two fold curves that stopped inside the window within
+    2 x :data:`FOLD_SAME_TOL` of each other: one curve, broken where both failed."""
+    ends = [(k, e, np.array([fc["V"][e] / np.ptp(v_range), fc["Fz"][e] / np.ptp(fz_range)]))
+            for k, fc in enumerate(folds) for e, text in zip((0, -1), fc["ends"], strict=True)
+            if text.startswith("stopped")]
+    for a in range(len(ends)):
+        for b in range(a + 1, len(ends)):
+            (k, e, x), (k2, _, x2) = ends[a], ends[b]
+            if k == k2 or np.hypot(*(x - x2)) > 2 * FOLD_SAME_TOL:
+                continue
+            f, g = folds[k], folds[k2]
+            dv, df = np.ptp(v_range) * abs(x[0] - x2[0]), np.ptp(fz_range) * abs(x[1] - x2[1])
+            notes.append(f"fold curves from the LPCs at V = {f['start'][0]:.4g} m/s, Fz = "
+                         f"{f['start'][1] / 1e3:.4g} kN and at V = {g['start'][0]:.4g} m/s, Fz = "
+                         f"{g['start'][1] / 1e3:.4g} kN stop {dv:.2g} m/s and {df / 1e3:.2g} kN "
+                         f"apart (V = {f['V'][e]:.4g} m/s, Fz = {f['Fz'][e] / 1e3:.4g} kN): one "
+                         "curve, not continued through the point where both failed")
 
 
 def _polyline_distance(fc: dict, v: float, fz: float, v_range, fz_range) -> tuple[float, float]:
