@@ -195,23 +195,28 @@ NLG_INLINE double nlg_fmin(double a, double b) { return (a < b || b != b) ? a : 
  * the caller recomputes such a lane with the scalar right-hand side. Integer work stays in 32
  * bits so that SSE2 and AVX2 vectorize it too. tests/test_kernels.py checks both claims.
  */
-NLG_INLINE double nlg_sin_l(double x, int *bad) {
+/* sin and cos of the reduced argument of x (both, for every lane) and its quadrant n */
+NLG_INLINE int nlg_trig_l(double x, int *bad, double *s, double *c) {
   double a = fabs(x), y, yt;
   int small = a <= 0.7853981633974483, in = a <= NLG_TRIG_MAX;
   *bad |= !in;
   int n = nlg_rem_pio2(in ? x : 0.0, &y, &yt);
-  y = small ? x : y; yt = small ? 0.0 : yt; n = small ? 0 : n;
-  double s = nlg_ksin(y, yt), c = nlg_kcos(y, yt), r = (n & 1) ? c : s;
+  y = small ? x : y; yt = small ? 0.0 : yt;
+  *s = nlg_ksin(y, yt); *c = nlg_kcos(y, yt);
+  return small ? 0 : n;
+}
+
+NLG_INLINE double nlg_sin_l(double x, int *bad) {
+  double s, c;
+  int n = nlg_trig_l(x, bad, &s, &c);
+  double r = (n & 1) ? c : s;
   return (n & 2) ? -r : r;
 }
 
 NLG_INLINE double nlg_cos_l(double x, int *bad) {
-  double a = fabs(x), y, yt;
-  int small = a <= 0.7853981633974483, in = a <= NLG_TRIG_MAX;
-  *bad |= !in;
-  int n = nlg_rem_pio2(in ? x : 0.0, &y, &yt);
-  y = small ? x : y; yt = small ? 0.0 : yt; n = small ? 0 : n;
-  double s = nlg_ksin(y, yt), c = nlg_kcos(y, yt), r = (n & 1) ? s : c;
+  double s, c;
+  int n = nlg_trig_l(x, bad, &s, &c);
+  double r = (n & 1) ? s : c;
   return ((n + 1) & 2) ? -r : r;
 }
 
