@@ -101,18 +101,26 @@ NLG_INLINE double nlg_cos(double x) {
   }
 }
 
-NLG_INLINE double nlg_atan(double x) {
-  static const double atanhi[4] = {4.63647609000806093515e-01, 7.85398163397448278999e-01,
-                                   9.82793723247329054082e-01, 1.57079632679489655800e+00};
-  static const double atanlo[4] = {2.26987774529616870924e-17, 3.06161699786838301793e-17,
-                                   1.39033110312309984516e-17, 6.12323399573676603587e-17};
+/* s1 + s2 of FreeBSD s_atan.c: atan(a) = a - a (s1 + s2) on the reduced argument a */
+NLG_INLINE double nlg_atan_s(double a) {
   const double aT0 = 3.33333333333329318027e-01, aT1 = -1.99999999998764832476e-01,
                aT2 = 1.42857142725034663711e-01, aT3 = -1.11111104054623557880e-01,
                aT4 = 9.09088713343650656196e-02, aT5 = -7.69187620504482999495e-02,
                aT6 = 6.66107313738753120669e-02, aT7 = -5.83357013379057348645e-02,
                aT8 = 4.97687799461593236017e-02, aT9 = -3.65315727442169155270e-02,
                aT10 = 1.62858201153657823623e-02;
-  double a = fabs(x), z, w, s1, s2;
+  double z = a * a, w = z * z;
+  double s1 = z * (aT0 + w * (aT2 + w * (aT4 + w * (aT6 + w * (aT8 + w * aT10)))));
+  double s2 = w * (aT1 + w * (aT3 + w * (aT5 + w * (aT7 + w * aT9))));
+  return s1 + s2;
+}
+
+NLG_INLINE double nlg_atan(double x) {
+  static const double atanhi[4] = {4.63647609000806093515e-01, 7.85398163397448278999e-01,
+                                   9.82793723247329054082e-01, 1.57079632679489655800e+00};
+  static const double atanlo[4] = {2.26987774529616870924e-17, 3.06161699786838301793e-17,
+                                   1.39033110312309984516e-17, 6.12323399573676603587e-17};
+  double a = fabs(x), z;
   int id;
   if (NLG_UNLIKELY(!(a < 7.378697629483821e19))) return nlg_libm_atan(x);  /* 2^66, inf, NaN */
   if (a < 0.4375) {
@@ -124,11 +132,9 @@ NLG_INLINE double nlg_atan(double x) {
   } else if (a < 2.4375) { id = 2; a = (a - 1.5) / (1.0 + 1.5 * a); }
   else { id = 3; a = -1.0 / a; }
   if (id < 0) a = x;
-  z = a * a; w = z * z;
-  s1 = z * (aT0 + w * (aT2 + w * (aT4 + w * (aT6 + w * (aT8 + w * aT10)))));
-  s2 = w * (aT1 + w * (aT3 + w * (aT5 + w * (aT7 + w * aT9))));
-  if (id < 0) return a - a * (s1 + s2);
-  z = atanhi[id] - ((a * (s1 + s2) - atanlo[id]) - a);
+  double sa = nlg_atan_s(a);
+  if (id < 0) return a - a * sa;
+  z = atanhi[id] - ((a * sa - atanlo[id]) - a);
   return x < 0 ? -z : z;
 }
 
@@ -221,13 +227,7 @@ NLG_INLINE double nlg_cos_l(double x, int *bad) {
 }
 
 NLG_INLINE double nlg_atan_l(double x, int *bad) {
-  const double aT0 = 3.33333333333329318027e-01, aT1 = -1.99999999998764832476e-01,
-               aT2 = 1.42857142725034663711e-01, aT3 = -1.11111104054623557880e-01,
-               aT4 = 9.09088713343650656196e-02, aT5 = -7.69187620504482999495e-02,
-               aT6 = 6.66107313738753120669e-02, aT7 = -5.83357013379057348645e-02,
-               aT8 = 4.97687799461593236017e-02, aT9 = -3.65315727442169155270e-02,
-               aT10 = 1.62858201153657823623e-02;
-  double a = fabs(x), z, w, s1, s2;
+  double a = fabs(x), z;
   int in = a < 7.378697629483821e19;
   *bad |= !in;
   a = in ? a : 1.0;
@@ -240,11 +240,9 @@ NLG_INLINE double nlg_atan_l(double x, int *bad) {
   double lo = b1 ? 2.26987774529616870924e-17 : b2 ? 3.06161699786838301793e-17
             : b3 ? 1.39033110312309984516e-17 : 6.12323399573676603587e-17;
   a = b0 ? x : num / den;
-  z = a * a; w = z * z;
-  s1 = z * (aT0 + w * (aT2 + w * (aT4 + w * (aT6 + w * (aT8 + w * aT10)))));
-  s2 = w * (aT1 + w * (aT3 + w * (aT5 + w * (aT7 + w * aT9))));
-  double small = a - a * (s1 + s2);
-  z = hi - ((a * (s1 + s2) - lo) - a);
+  double sa = nlg_atan_s(a);
+  double small = a - a * sa;
+  z = hi - ((a * sa - lo) - a);
   z = x < 0 ? -z : z;
   return fabs(x) < 7.450580596923828e-09 ? x : b0 ? small : z;
 }
