@@ -578,7 +578,8 @@ def _build(sym, hash_: str, fingerprint: str, root: Path, derive_s: float) -> Ma
 def _run_sources(folder: Path, stem: str) -> list[tuple[Path, tuple[str, ...]]]:
     """(source, extra flags) of a library's run part: the generated run functions, the
     emitted right-hand side, the run driver and the CPU probe."""
-    return [(folder / f"{stem}.c", ()), (folder / f"{stem}_rhs.c", RHS_CFLAGS), (RUN_DRIVER, ()),
+    return [(folder / f"{stem}.c", ()), (folder / f"{stem}_rhs.c", RHS_CFLAGS),
+            (RUN_DRIVER, ("-fopenmp-simd",)),
             (targets.CPU_LEVEL_C, ())]
 
 

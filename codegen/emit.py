@@ -25,7 +25,7 @@ from collections import Counter
 import casadi as ca
 
 #: bump when the emitted C changes for the same instructions: part of the content hash
-EMIT_VERSION = "2"
+EMIT_VERSION = "3"
 
 _UNARY = {
     ca.OP_NEG: "(-{0})", ca.OP_EXP: "exp({0})", ca.OP_LOG: "log({0})", ca.OP_SQRT: "sqrt({0})",
@@ -178,20 +178,6 @@ def emit_function(fun: ca.Function, name: str, lanes: bool = False) -> str:
     return "\n".join([head, *loop, *lines, "  bad_out[l] = bad;", "  }", "}"]) + "\n"
 
 
-#: the lane count of the lane right-hand side, from the target's vector unit: AVX-512 8 doubles,
-#: AVX2 4; 1 elsewhere (SSE2's 2 lanes measured slower than the scalar f, docs/codegen.md)
-LANES_C = """#ifndef NLG_LANES
-#if defined(__AVX512F__)
-#define NLG_LANES 8
-#elif defined(__AVX2__)
-#define NLG_LANES 4
-#else
-#define NLG_LANES 1
-#endif
-#endif
-"""
-
-
 def emitted_source(fun: ca.Function, name: str, kernels: str) -> tuple[str, bool]:
     """(C file text, whether ``fun`` was emitted): the kernels, the function and its lane
     variant ``<name>_lanes`` (with ``<name>_lanes_n``, its NLG_LANES), or, when ``fun`` has an
@@ -205,5 +191,5 @@ def emitted_source(fun: ca.Function, name: str, kernels: str) -> tuple[str, bool
         body = (f"int {name}({args}) {{ return 1; }}\n"
                 f"void {name}_lanes({args}, int *bad) {{ (void)bad; }}\n")
         ok = False
-    return (f"{kernels}\n{LANES_C}\n{body}\nconst int {name}_emitted = {int(ok)};\n"
+    return (f"{kernels}\n{body}\nconst int {name}_emitted = {int(ok)};\n"
             f"const int {name}_lanes_n = NLG_LANES;\n"), ok

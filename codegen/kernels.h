@@ -23,6 +23,19 @@
 #include <stdint.h>
 #include <string.h>
 
+/* points per call of the lane right-hand side (codegen/emit.py), from the target's vector unit:
+ * AVX-512 8 doubles, AVX2 4, else 1 (SSE2's 2 lanes measured slower than the scalar f); the
+ * run driver includes this header for the same number */
+#ifndef NLG_LANES
+#if defined(__AVX512F__)
+#define NLG_LANES 8
+#elif defined(__AVX2__)
+#define NLG_LANES 4
+#else
+#define NLG_LANES 1
+#endif
+#endif
+
 #define NLG_TRIG_MAX 64.0
 #define NLG_POW_MAX_EXP 16.0
 

@@ -20,6 +20,8 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "kernels.h"  /* NLG_LANES: the lane right-hand side's width at this target level */
+
 #ifndef casadi_int
 #define casadi_int long long int
 #endif
@@ -178,11 +180,14 @@ static int rhs(ctx_t *c, double t, const double *x, double *xd) {
   return all_finite(xd, c->n) ? 0 : 1;
 }
 
+/* fmax as a select (NaN ignored), so that the lanes' error norm vectorizes and gives its bits */
+static inline double dmax(double a, double b) { return (a > b || b != b) ? a : b; }
+
 static double err_norm(const nlg_run_t *r, const double *e, const double *y0, const double *y1) {
   double s = 0;
   int i;
   for (i = 0; i < r->n; i++) {
-    double sc = r->atol[i] + r->rtol * fmax(fabs(y0[i]), fabs(y1[i]));
+    double sc = r->atol[i] + r->rtol * dmax(fabs(y0[i]), fabs(y1[i]));
     double q = e[i] / sc;
     s += q * q;
   }
@@ -376,9 +381,13 @@ static int lu_factor(double *A, int *piv, int n) {
     piv[k] = pk;
     if (mx == 0 || !isfinite(mx)) return 1;
     if (pk != k) for (j = 0; j < n; j++) { double t = A[k + j * n]; A[k + j * n] = A[pk + j * n]; A[pk + j * n] = t; }
-    for (i = k + 1; i < n; i++) {
-      double l = A[i + k * n] /= A[k + k * n];
-      for (j = k + 1; j < n; j++) A[i + j * n] -= l * A[k + j * n];
+    /* the multipliers, then the update column by column (contiguous; each element gets the
+       same single update per k as row by row, so the same bits) */
+    for (i = k + 1; i < n; i++) A[i + k * n] /= A[k + k * n];
+    for (j = k + 1; j < n; j++) {
+      const double u = A[k + j * n], *lk = A + k * n;
+      double *col = A + j * n;
+      for (i = k + 1; i < n; i++) col[i] -= lk[i] * u;
     }
   }
   return 0;
@@ -610,45 +619,140 @@ extern const int nlg_rhs_lanes_n;
 /* fewer explicit lanes than this in a stage: the scalar f per lane is cheaper */
 #define NLG_VECTOR_MIN 3
 
+#define NLG_PRAGMA(x) _Pragma(#x)
+#define NLG_SIMD NLG_PRAGMA(omp simd)
+
+/* the lanes' explicit step in point-minor layout (element i of column l at [i nl + l]) */
 typedef struct {
   int nl, n, nq;
-  double *x, *q, *xd;          /* [n nl], [nq nl], [n nl] */
+  double *q;                       /* [nq nl] the parameter terms */
+  double *y, *k[8], *x, *ys, *y1;  /* [n nl] each (k[1..7]); x: the input of stages 2-5 */
+  double *atol;                    /* [n nl] */
+  double h[NLG_MAX_LANES], rtol[NLG_MAX_LANES], ss[NLG_MAX_LANES];
   int bad[NLG_MAX_LANES];
 } vec_t;
 
-/* the explicit stages of the lanes idx[0..m) (slot s of lanes[s] is its column in v) */
-static void dp_stages(lane_t *lanes, const int *idx, int m, vec_t *v) {
-  int s, e, i;
-  int vec = v && m >= NLG_VECTOR_MIN;
-  for (s = 2; s <= 7; s++) {
-    for (e = 0; e < m; e++) {
-      lane_t *L = &lanes[idx[e]];
-      double cs = dp_stage_input(L, s), *in = s == 6 ? L->ys : L->y1;
-      if (!vec) { L->bad |= rhs(&L->c, L->t + cs * L->h, in, L->k[s]); continue; }
-      if (L->r->n_sched > 0) {  /* time-varying parameters: their terms at this stage time */
-        params_at(&L->c, L->t + cs * L->h);
-        call3(&L->c.cq, L->c.p, NULL, NULL, L->c.qv);
-        L->q_changed = 1;
-      }
-      int col = idx[e];
-      for (i = 0; i < v->n; i++) v->x[i * v->nl + col] = in[i];
-      if (L->q_changed) { for (i = 0; i < v->nq; i++) v->q[i * v->nl + col] = L->qv[i]; L->q_changed = 0; }
-    }
-    if (!vec) continue;
-    nlg_rhs_lanes(v->x, v->q, v->xd, v->bad);
-    for (e = 0; e < m; e++) {
-      lane_t *L = &lanes[idx[e]];
-      int col = idx[e];
-      double *ks = L->k[s];
-      L->r->f_evals++;
-      if (v->bad[col]) {  /* outside a lane kernel's range: the scalar f (libm) for this lane */
-        L->bad |= nlg_rhs(s == 6 ? L->ys : L->y1, L->qv, ks) != 0;
-      } else {
-        for (i = 0; i < v->n; i++) ks[i] = v->xd[i * v->nl + col];
-      }
-      if (!all_finite(ks, v->n)) L->bad = 1;
+static int vec_init(vec_t *v, int nl, int n, int nq) {
+  int j;
+  memset(v, 0, sizeof *v);
+  v->nl = nl; v->n = n; v->nq = nq;
+  size_t sz = (size_t)n * (size_t)nl;
+  double *mem = (double *)calloc(sz * 12 + (size_t)(nq > 0 ? nq : 1) * (size_t)nl, sizeof(double));
+  if (!mem) return 0;
+  v->y = mem; mem += sz;
+  for (j = 1; j <= 7; j++) { v->k[j] = mem; mem += sz; }
+  v->x = mem; mem += sz; v->ys = mem; mem += sz; v->y1 = mem; mem += sz; v->atol = mem; mem += sz;
+  v->q = mem;
+  return 1;
+}
+
+/* the explicit stages and error norms of the lanes idx[0..m) at once (lane slot c is column c):
+ * the same operations as dp_stage_input / rhs / dp_error, element by element, so the same bits */
+static void dp_stages_vec(lane_t *lanes, const int *idx, int m, vec_t *v) {
+  enum { nl = NLG_LANES };  /* a constant: the lane loops below are one vector operation each */
+  const int n = v->n;
+  int e, i, l, s;
+  const double *h = v->h;
+  for (e = 0; e < m; e++) {
+    lane_t *L = &lanes[idx[e]];
+    int c = idx[e];
+    for (i = 0; i < n; i++) { v->y[i * nl + c] = L->y[i]; v->k[1][i * nl + c] = L->k[1][i]; }
+    v->h[c] = L->h;
+    if (L->q_changed) {  /* a new run in this lane (or new parameter terms): its columns */
+      for (i = 0; i < v->nq; i++) v->q[i * nl + c] = L->qv[i];
+      for (i = 0; i < n; i++) v->atol[i * nl + c] = L->r->atol[i];
+      v->rtol[c] = L->r->rtol;
+      L->q_changed = 0;
     }
   }
+  const double *Y = v->y, *K1 = v->k[1], *K2 = v->k[2], *K3 = v->k[3], *K4 = v->k[4], *K5 = v->k[5],
+               *K6 = v->k[6], *K7 = v->k[7];
+  const double CS[8] = {0, 0, C2, C3, C4, C5, 1.0, 1.0};
+  for (s = 2; s <= 7; s++) {
+    double *in = s == 6 ? v->ys : s == 7 ? v->y1 : v->x;
+    for (i = 0; i < n; i++) {
+      const int o = i * nl;
+      switch (s) {
+        case 2: NLG_SIMD for (l = 0; l < nl; l++) in[o + l] = Y[o + l] + h[l] * A21 * K1[o + l]; break;
+        case 3: NLG_SIMD for (l = 0; l < nl; l++) in[o + l] = Y[o + l] + h[l] * (A31 * K1[o + l] + A32 * K2[o + l]); break;
+        case 4:
+          NLG_SIMD for (l = 0; l < nl; l++)
+            in[o + l] = Y[o + l] + h[l] * (A41 * K1[o + l] + A42 * K2[o + l] + A43 * K3[o + l]);
+          break;
+        case 5:
+          NLG_SIMD for (l = 0; l < nl; l++)
+            in[o + l] = Y[o + l] + h[l] * (A51 * K1[o + l] + A52 * K2[o + l] + A53 * K3[o + l] + A54 * K4[o + l]);
+          break;
+        case 6:
+          NLG_SIMD for (l = 0; l < nl; l++)
+            in[o + l] = Y[o + l] + h[l] * (A61 * K1[o + l] + A62 * K2[o + l] + A63 * K3[o + l] + A64 * K4[o + l]
+                                           + A65 * K5[o + l]);
+          break;
+        default:
+          NLG_SIMD for (l = 0; l < nl; l++)
+            in[o + l] = Y[o + l] + h[l] * (A71 * K1[o + l] + A73 * K3[o + l] + A74 * K4[o + l] + A75 * K5[o + l]
+                                           + A76 * K6[o + l]);
+      }
+    }
+    for (e = 0; e < m; e++) {  /* time-varying parameters: their terms at this stage's time */
+      lane_t *L = &lanes[idx[e]];
+      if (L->r->n_sched <= 0) continue;
+      params_at(&L->c, L->t + CS[s] * L->h);
+      call3(&L->c.cq, L->c.p, NULL, NULL, L->c.qv);
+      for (i = 0; i < v->nq; i++) v->q[i * nl + idx[e]] = L->qv[i];
+    }
+    double *ks = v->k[s];
+    nlg_rhs_lanes(in, v->q, ks, v->bad);
+    for (e = 0; e < m; e++) {
+      lane_t *L = &lanes[idx[e]];
+      int c = idx[e];
+      L->r->f_evals++;
+      if (v->bad[c]) {  /* outside a lane kernel's range: the scalar f (libm) for this lane */
+        for (i = 0; i < n; i++) L->xt[i] = in[i * nl + c];
+        L->bad |= nlg_rhs(L->xt, L->qv, L->f1) != 0;
+        for (i = 0; i < n; i++) ks[i * nl + c] = L->f1[i];
+      }
+    }
+    int nonfinite[NLG_MAX_LANES] = {0};
+    for (i = 0; i < n; i++) {
+      const int o = i * nl;
+      NLG_SIMD for (l = 0; l < nl; l++) nonfinite[l] |= !(fabs(ks[o + l]) <= 1.7976931348623157e308);
+    }
+    for (e = 0; e < m; e++) if (nonfinite[idx[e]]) lanes[idx[e]].bad = 1;
+  }
+  const double *Y1 = v->y1, *AT = v->atol;
+  for (l = 0; l < nl; l++) v->ss[l] = 0;
+  for (i = 0; i < n; i++) {
+    const int o = i * nl;
+    NLG_SIMD for (l = 0; l < nl; l++) {
+      double er = h[l] * (E1 * K1[o + l] + E3 * K3[o + l] + E4 * K4[o + l] + E5 * K5[o + l] + E6 * K6[o + l]
+                          + E7 * K7[o + l]);
+      double sc = AT[o + l] + v->rtol[l] * dmax(fabs(Y[o + l]), fabs(Y1[o + l]));
+      double q = er / sc;
+      v->ss[l] += q * q;
+    }
+  }
+  for (e = 0; e < m; e++) {  /* back to the lane: what lane_tail reads */
+    lane_t *L = &lanes[idx[e]];
+    int c = idx[e], j;
+    double sn = sqrt(v->ss[c] / n);
+    L->errn = L->bad ? INFINITY : isfinite(sn) ? sn : INFINITY;
+    for (i = 0; i < n; i++) { L->y1[i] = Y1[i * nl + c]; L->ys[i] = v->ys[i * nl + c]; }
+    for (j = 3; j <= 7; j++) for (i = 0; i < n; i++) L->k[j][i] = v->k[j][i * nl + c];
+  }
+}
+
+/* the explicit stages of the lanes idx[0..m): in lanes (v, at least NLG_VECTOR_MIN of them) or
+ * one by one with the scalar f */
+static void dp_stages(lane_t *lanes, const int *idx, int m, vec_t *v) {
+  int s, e;
+  if (v && m >= NLG_VECTOR_MIN) { dp_stages_vec(lanes, idx, m, v); return; }
+  for (s = 2; s <= 7; s++)
+    for (e = 0; e < m; e++) {
+      lane_t *L = &lanes[idx[e]];
+      double cs = dp_stage_input(L, s);
+      L->bad |= rhs(&L->c, L->t + cs * L->h, s == 6 ? L->ys : L->y1, L->k[s]);
+    }
   for (e = 0; e < m; e++) dp_error(&lanes[idx[e]]);
 }
 
@@ -847,22 +951,16 @@ static int refill(lane_t *lanes, int slot, nlg_run_t *runs, long count, long *ne
 long nlg_run_batch(nlg_run_t *runs, long count, const double *x0, const double *p) {
   lane_t lanes[NLG_MAX_LANES];
   int live[NLG_MAX_LANES], idx[NLG_MAX_LANES];
-  int nl = nlg_batch_lanes(), s, m;
+  int width = nlg_batch_lanes(), nl = width, s, m;
   long next = 0;
   if (count <= 0) return 0;
-  if (nl > count) nl = (int)count;
+  if (nl > count) nl = (int)count;  /* slots in use; the vectors keep the full width */
   vec_t v, *vp = NULL;
   memset(&v, 0, sizeof v);
   int n = runs[0].n;
   for (long j = 1; j < count; j++)
     if (runs[j].n != n) nl = 1;  /* not one model's runs: no shared vectors */
-  if (nl >= NLG_VECTOR_MIN && nlg_rhs_lanes_n == nl) {
-    v.nl = nl; v.n = n; v.nq = (int)q_sparsity_out(0)[0];
-    v.x = (double *)calloc((size_t)(n * nl), sizeof(double));
-    v.q = (double *)calloc((size_t)((v.nq > 0 ? v.nq : 1) * nl), sizeof(double));
-    v.xd = (double *)calloc((size_t)(n * nl), sizeof(double));
-    if (v.x && v.q && v.xd) vp = &v;
-  }
+  if (nl >= NLG_VECTOR_MIN && width == NLG_LANES && vec_init(&v, width, n, (int)q_sparsity_out(0)[0])) vp = &v;
   for (s = 0; s < nl; s++) live[s] = refill(lanes, s, runs, count, &next, x0, p);
   for (;;) {
     for (s = 0, m = 0; s < nl; s++) if (live[s] && !lanes[s].stiff) idx[m++] = s;
@@ -876,7 +974,7 @@ long nlg_run_batch(nlg_run_t *runs, long count, const double *x0, const double *
     }
     if (!any) break;
   }
-  free(v.x); free(v.q); free(v.xd);
+  free(v.y);  /* vec_init's one block */
   return count;
 }
 
