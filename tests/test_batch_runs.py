@@ -192,3 +192,14 @@ def test_simulate_many_checks_its_inputs(compiled):
 ])
 def test_auto_chunk_size(n, workers, lanes, expect):
     assert auto_chunk_size(n, workers, lanes) == expect
+
+
+def test_fewer_runs_than_lanes_use_the_lanes_and_equal_scalar_runs(compiled):
+    """Four starts at one point (a multi-start run: fewer runs than an AVX-512 unit's 8 lanes):
+    the unused columns do not disturb the used ones."""
+    m = compiled("nonlinear9")
+    p = m.param_vector(V=60.0, Fz=1.5e5)
+    opts = [SimulationOptions(t_end=3.0, window=1.0, psi0=a, delta0=d)
+            for a, d in [(0.01, 0.0), (0.05, 0.0), (0.2, 0.0), (0.01, 0.01)]]
+    for o, b in zip(opts, simulate_many(m, np.tile(p, (4, 1)), opts), strict=True):
+        _same(simulate(m, p, o), b)
