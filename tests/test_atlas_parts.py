@@ -243,3 +243,25 @@ def test_no_probe_where_stable_cycles_of_both_modes_are_known(compiled, monkeypa
                          CycleSettings(ntst=30, h0=0.05, h_max=0.4, max_steps=60), probes=2)
     assert calls == [25.0]
     assert {mode for mode, *_ in A.cycles_at(brs, 35.0)} == {"torsional", "lateral"}
+
+
+@pytest.mark.slow
+def test_coulomb9_lateral_fold_curve_runs_edge_to_edge(compiled):
+    """coulomb9's lateral fold curve from the LPC at (16.75 m/s, 79.1 kN): at the cycles'
+    corrector tolerance 1e-9 it stalled at (6.25 m/s, 124.1 kN) (max|r| 1.24e-9); at the
+    atlas's FOLD_TOL it runs from the V = 100 m/s edge (104.0 kN) to the V = 5 m/s edge
+    (134.3 kN), through 72.74 kN at 50 m/s (the `cycles` branch's fold, 72729.8 N). ~2 min."""
+    from nlgshimmy.analysis.bifurcation.cycles import CycleSettings
+
+    m = compiled("coulomb9")
+    fz = np.linspace(1e4, 2e5, 12)[4]
+    _, brs, _ = A._slice(m, m.param_vector(), fz, (5.0, 100.0),
+                         CycleSettings(ntst=30, h0=0.05, h_max=0.4, max_steps=200))
+    lpc = [(br, s, fz) for br in brs for s in br.special if s.kind == "LPC" and s.located
+           and abs(s.parameter - 16.75) < 0.1]
+    notes: list[str] = []
+    (fc,) = A._fold_curves(m, lpc[:1], (5.0, 100.0), (1e4, 2e5), notes)
+    assert fc["ends"] == ["V = 100 m/s edge", "V = 5 m/s edge"] and not notes
+    V, F = np.asarray(fc["V"]), np.asarray(fc["Fz"])
+    assert np.interp(50.0, V[::-1], F[::-1]) == pytest.approx(72730.0, rel=1e-3)
+    assert F[-1] == pytest.approx(134.3e3, rel=0.01)

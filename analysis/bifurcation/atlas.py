@@ -75,6 +75,11 @@ COVER_RTOL = 1e-9
 #: normal form's reach (coulomb9: small cycles stay in the friction layer below ~1e-3 rad)
 HOPF_START_SHIFT = 0.1
 HOPF_RETRIES = 2
+#: corrector tolerance (max|r|) of the fold curves: the fold system's Jacobian holds a
+#: difference quotient, so Newton converges only linearly near 1e-9 (the cycles' own
+#: tolerance); at 1e-9 coulomb9's lateral fold curve stalls at (6.25 m/s, 124.1 kN) with
+#: max|r| = 1.24e-9, at 1e-8 it runs on to the V = 5 m/s edge
+FOLD_TOL = 1e-8
 #: continuation steps of a fold-of-cycles curve per direction
 FOLD_MAX_STEPS = 250
 
@@ -629,7 +634,8 @@ def _fold_curves(model, lpcs: list, v_range, fz_range, notes: list[str]) -> list
             continue  # an LPC below the window (the slices' branches start from V_SEARCH_MIN)
         if any(_on_fold_curve(fc, s.parameter, f, s.period, v_range, fz_range) for fc in folds):
             continue
-        fc = fold_curve(model, br, s, "Fz", fz_range, v_range, max_steps=FOLD_MAX_STEPS)
+        fc = fold_curve(model, br, s, "Fz", fz_range, v_range, max_steps=FOLD_MAX_STEPS,
+                        tol=FOLD_TOL)
         ps, de = (s.amplitudes[br.state_names.index(n)] for n in _psi_delta_names(br))
         rec = {"V": fc.first_values, "Fz": fc.second_values, "period": fc.period,
                "status": list(fc.status), "mode": cycle_mode(ps, de),

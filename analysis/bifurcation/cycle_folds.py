@@ -166,11 +166,13 @@ class FoldCurve:
 def fold_curve(model, branch: CycleBranch, fold: SpecialPoint, second: str,
                second_range: tuple[float, float], first_range: tuple[float, float] | None = None,
                settings: CycleSettings | None = None, max_steps: int = 60,
-               progress: bool | str = False) -> FoldCurve:
+               progress: bool | str = False, tol: float | None = None) -> FoldCurve:
     """Continue the fold of cycles ``fold`` of ``branch`` in (branch.free, ``second``).
 
     The curve is followed both ways until it leaves the box (``first_range`` x
-    ``second_range`` [SI]), fails (status and last good point), or ends after ``max_steps``.
+    ``second_range`` [SI]), fails (status and last good point), or ends after ``max_steps``;
+    ``tol``: the corrector's max|r| (default ``settings.tol``; the fold system's Jacobian
+    holds a difference quotient, so Newton converges only linearly below ~1e-9).
     """
     if fold.kind != "LPC" or fold.u is None:
         raise CycleError("fold_curve needs a located LPC point of a branch computed in this "
@@ -193,7 +195,7 @@ def fold_curve(model, branch: CycleBranch, fold: SpecialPoint, second: str,
     if first_range is not None:
         lo[-2], hi[-2] = first_range
     cs = cont.ContinuationSettings(h0=0.05, h_min=1e-5, h_max=0.5, max_steps=max_steps,
-                                   tol=settings.tol)
+                                   tol=settings.tol if tol is None else tol)
     ends = []
     for sign in (1.0, -1.0):
         fs.renew_borders(U0)
