@@ -265,3 +265,30 @@ def test_coulomb9_lateral_fold_curve_runs_edge_to_edge(compiled):
     V, F = np.asarray(fc["V"]), np.asarray(fc["Fz"])
     assert np.interp(50.0, V[::-1], F[::-1]) == pytest.approx(72730.0, rel=1e-3)
     assert F[-1] == pytest.approx(134.3e3, rel=0.01)
+
+
+def test_a_probe_run_on_a_known_cycle_starts_no_branch_again():
+    """A settled run on a cycle the branch holds with uncertain stability, or a torus run
+    whose peaks spread 6 % around a branch cycle, is that cycle: matched (no new branch
+    retracing the family, which cost nonlinear9's atlas most of its probe time); a cycle the
+    branch holds as certainly unstable is not (k_lambda = 3's hidden large cycle)."""
+    br = _branch([20.0, 30.0, 40.0], [0.1, 0.1, 0.1], [0.01, 0.01, 0.01],
+                 stable=np.array([True, False, False]))
+    br.uncertain = np.array([False, True, False])
+    br.n_unstable = np.array([0, 0, 1])
+    assert A.cycles_at([br], 25.0, 0.1, 0.01) == []  # stable required: uncertain at 30
+    assert A.cycles_at([br], 25.0, 0.1, 0.01, uncertain_stable=True)
+    assert A.cycles_at([br], 35.0, 0.1, 0.01, uncertain_stable=True) == []  # unstable at 40
+    assert A.cycles_at([br], 25.0, 0.106, 0.0106, stable=False) == []
+    assert A.cycles_at([br], 25.0, 0.106, 0.0106, stable=False, rtol=0.06)
+
+
+def test_atlas_figure_draws_inconclusive_verified_points_apart():
+    """Verified points whose runs had not settled (code 0.5) are not drawn as disagreeing."""
+    at = A.StabilityAtlas("toy", "h", {}, np.array([5.0, 100.0]), np.array([1e4, 2e5]),
+                          np.zeros((2, 2), int), [], [], [],
+                          verification={"points": [[20.0, 5e4, 1.0], [30.0, 9e4, 0.5]]})
+    ax = at.plot().axes[0]
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "verified: inconclusive (runs not settled)" in labels
+    assert "verified: runs disagree" not in labels

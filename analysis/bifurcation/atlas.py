@@ -195,10 +195,12 @@ def _probe(model, q: np.ndarray, v: float, v_bounds: tuple[float, float],
             continue  # the same cycle as an earlier start's
         seen.append(out)
         near_cycle = out.kind == CYCLE or (out.kind == UNSETTLED and out.modulation < PROBE_MODULATION)
-        # a settled cycle is new unless a stable branch cycle matches it; an unsettled run
-        # unless any branch cycle does
+        # a settled cycle is new unless a branch cycle not certainly unstable matches it
+        # (stable, or of uncertain stability: the run says which); an unsettled run unless
+        # any branch cycle does, to its peaks' spread (a small torus around a known cycle)
+        rtol = SAME_CYCLE_RTOL if out.kind == CYCLE else max(SAME_CYCLE_RTOL, out.modulation)
         if not near_cycle or cycles_at(branches, v, out.psi_amp, out.delta_amp,
-                                       stable=out.kind == CYCLE):
+                                       stable=out.kind == CYCLE, rtol=rtol, uncertain_stable=True):
             continue
         mode = cycle_mode(out.psi_amp, out.delta_amp)
         problem = CycleProblem(model, qv, "V", settings)
@@ -224,14 +226,17 @@ def _probe(model, q: np.ndarray, v: float, v_bounds: tuple[float, float],
                              f"'{br.status}' at V = {br.parameter[-1]:g} ({br.message})")
 
 
-def segments(branch: CycleBranch) -> list[tuple[float, float, np.ndarray, np.ndarray, bool]]:
+def segments(branch: CycleBranch, uncertain_stable: bool = False
+             ) -> list[tuple[float, float, np.ndarray, np.ndarray, bool]]:
     """(V_a, V_b [m/s], psi/delta amplitudes [2] at a and b [rad], stable) of every piece of
     the branch between consecutive points (stable if both are), and between a located Hopf
     point at either end and the branch point next to it: the family grows from zero
     amplitude there, with that point's stability and mode (no bifurcation lies between a
     Hopf point and the small start cycle, nor between the last cycle and the Hopf point a
-    branch ends on)."""
-    a, V, st = _psi_delta(branch), branch.parameter, branch.stable
+    branch ends on). ``uncertain_stable``: points of uncertain stability count as stable
+    (no multiplier certainly outside the unit circle)."""
+    a, V = _psi_delta(branch), branch.parameter
+    st = branch.n_unstable == 0 if uncertain_stable else branch.stable
     out = [(V[i], V[i + 1], a[i], a[i + 1], bool(st[i] and st[i + 1]))
            for i in range(len(branch) - 1) if V[i] != V[i + 1]]
     for s in branch.special:
@@ -245,13 +250,15 @@ def segments(branch: CycleBranch) -> list[tuple[float, float, np.ndarray, np.nda
 
 
 def cycles_at(branches: list[CycleBranch], v: float, psi_amp: float | None = None,
-              delta_amp: float | None = None, stable: bool = True) -> list[tuple[str, float, float]]:
+              delta_amp: float | None = None, stable: bool = True, rtol: float = SAME_CYCLE_RTOL,
+              uncertain_stable: bool = False) -> list[tuple[str, float, float]]:
     """(mode, psi amplitude, delta amplitude) [rad] of the branches' cycles at V = v,
-    interpolated on the branches' :func:`segments` (stable ones only with ``stable``); with
-    amplitudes given, only the cycles that match them (:data:`SAME_CYCLE_RTOL`)."""
+    interpolated on the branches' :func:`segments` (stable ones only with ``stable``,
+    ``uncertain_stable`` as there); with amplitudes given, only the cycles that match them
+    (to ``rtol`` of the largest amplitude, or the change over the step)."""
     out = []
     for br in branches:
-        for va, vb, aa, ab, st in segments(br):
+        for va, vb, aa, ab, st in segments(br, uncertain_stable):
             if (stable and not st) or not _within(v, va, vb).all():
                 continue
             w = min(max((v - va) / (vb - va), 0.0), 1.0)
@@ -260,7 +267,7 @@ def cycles_at(branches: list[CycleBranch], v: float, psi_amp: float | None = Non
                 # tolerance: SAME_CYCLE_RTOL, or the change over the step (the linear
                 # interpolation's error bound where the branch's points are far apart)
                 size = max(ps, de, psi_amp, delta_amp or 0.0)
-                tol = np.maximum(SAME_CYCLE_RTOL * size, np.abs(ab - aa))
+                tol = np.maximum(rtol * size, np.abs(ab - aa))
                 if (abs(ps - psi_amp) > tol[0] or abs(de - (delta_amp or 0.0)) > tol[1]):
                     continue
             out.append((cycle_mode(ps, de), float(ps), float(de)))

@@ -173,7 +173,7 @@ def verify_atlas(model, atlas, n: int, starts=STARTS) -> dict:
     JSON-able record: points checked and agreeing per region, and every other point with
     its runs: ``disagree`` (settled runs show another region) or ``inconclusive`` (they
     differ, and some run had not settled: e.g. next to a soft onset, where the cycle grows
-    slowly and stays small).
+    slowly and stays small); ``points``: [V, Fz, 1 agrees / 0 disagrees / 0.5 inconclusive].
     """
     labels = atlas.labels()
     by_region, disagree, inconclusive, points = {}, [], [], []
@@ -187,14 +187,18 @@ def verify_atlas(model, atlas, n: int, starts=STARTS) -> dict:
         for k in _sample(flat, n):
             i, j = np.unravel_index(k, labels.shape)
             seen, outs = check_point(model, atlas, int(i), int(j), starts)
-            points.append([float(atlas.v[i]), float(atlas.fz[j]), seen == region])
+            # code 1: agrees, 0: disagrees, 0.5: inconclusive
+            point = [float(atlas.v[i]), float(atlas.fz[j]), 1.0]
+            points.append(point)
             if seen == region:
                 done += 1
                 continue
             entry = {"V": float(atlas.v[i]), "Fz": float(atlas.fz[j]), "label": region,
                      "observed": seen, "runs": [o.text() for o in outs]}
             # runs that have not settled can neither confirm nor refute the label
-            (inconclusive if any(o.kind == UNSETTLED for o in outs) else disagree).append(entry)
+            unsettled = any(o.kind == UNSETTLED for o in outs)
+            point[2] = 0.5 if unsettled else 0.0
+            (inconclusive if unsettled else disagree).append(entry)
         by_region[region] = [int(min(flat.size, n)), done]
     checked = sum(c for c, _ in by_region.values())
     return {"per_region": n, "checked": checked, "agree": sum(a for _, a in by_region.values()),

@@ -149,7 +149,8 @@ def plot_atlas(atlas, path: str | Path | None = None, title: str = ""):
         ax.plot([], [], color="0.15", lw=1.4, label="time-integration map: no-shimmy edge")
     checked = np.array(atlas.verification.get("points", []), dtype=float).reshape(-1, 3)
     for ok, mk, col, lab in ((1.0, "o", "tab:green", "verified: runs agree"),
-                             (0.0, "x", "crimson", "verified: runs disagree")):
+                             (0.0, "x", "crimson", "verified: runs disagree"),
+                             (0.5, "d", "tab:orange", "verified: inconclusive (runs not settled)")):
         sel = checked[checked[:, 2] == ok]
         if sel.size:
             ax.plot(sel[:, 0], sel[:, 1], mk, color=col, ms=5, mfc="none", ls="none", label=lab,
