@@ -292,3 +292,15 @@ def test_atlas_figure_draws_inconclusive_verified_points_apart():
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert "verified: inconclusive (runs not settled)" in labels
     assert "verified: runs disagree" not in labels
+
+
+def test_probes_go_where_the_atlas_has_no_stable_state(compiled):
+    """nonlinear5 at 150 kN, V 20-40 m/s: straight rolling is unstable throughout; with no
+    branch the whole interval is unexplained (one probe in its middle); a stable branch over
+    20-30 m/s leaves 30-40 m/s (probe at its middle)."""
+    m = compiled("nonlinear5")
+    q = m.param_vector(Fz=1.5e5)
+    assert A._unexplained(m, q, (20.0, 40.0), []) == [pytest.approx(30.0)]
+    br = _branch([20.0, 30.0], [0.02, 0.02], [0.01, 0.01])
+    (mid,) = A._unexplained(m, q, (20.0, 40.0), [br])
+    assert mid == pytest.approx(35.1, abs=0.3)

@@ -50,6 +50,11 @@ REGIONS = ("stable", "bistable", "torsional shimmy", "lateral shimmy", "two stab
 HOPF_SCAN = 4
 #: default number of velocities per slice with settled-run probes (large disturbances)
 PROBES = 6
+#: probes also run in the middle of the widest (at most this many) V intervals of a slice
+#: where the equilibrium is unstable and no stable cycle is known, on a grid of
+#: UNEXPLAINED_GRID velocities: the gear goes to some attractor there
+UNEXPLAINED_PROBES = 3
+UNEXPLAINED_GRID = 60
 #: a settled cycle is one of a branch's if its psi and delta amplitudes agree to this
 #: fraction of the larger one
 SAME_CYCLE_RTOL = 0.02
@@ -130,7 +135,35 @@ def _slice(model, p: np.ndarray, fz: float, v_range: tuple[float, float],
             if {mode for mode, *_ in cycles_at(branches, float(v))} >= {"torsional", "lateral"}:
                 continue
             _probe(model, q, float(v), (lo, v_range[1]), settings, branches, notes)
+        # where straight rolling is unstable and no stable cycle is known the gear must go
+        # somewhere: probe there too (a family the regular probes passed by)
+        for v in _unexplained(model, q, (lo_p, hi_p), branches):
+            _probe(model, q, v, (lo, v_range[1]), settings, branches, notes)
     return fz, branches, notes
+
+
+def _unexplained(model, q: np.ndarray, v_range: tuple[float, float],
+                 branches: list[CycleBranch]) -> list[float]:
+    """Middles [m/s] of the (at most :data:`UNEXPLAINED_PROBES` widest) V intervals of the
+    slice where the equilibrium is unstable and no branch holds a stable cycle, on a grid of
+    :data:`UNEXPLAINED_GRID` velocities."""
+    from ..linear.boundary import make_slices
+
+    v = np.linspace(v_range[0], v_range[1], UNEXPLAINED_GRID)
+    fz = float(q[model.param_names.index("Fz")])
+    spec = make_slices(model, "V", v, "Fz", q, np.array([fz])).grid_spectra()[:, 0, :]
+    open_ = ~np.all(spec.real < 0, axis=1)
+    for br in branches:
+        for i, _ in stable_cycle_modes(br, v):
+            open_[i] = False
+    runs, start = [], None
+    for i, o in enumerate([*open_, False]):
+        if o and start is None:
+            start = i
+        elif not o and start is not None:
+            runs.append((v[i - 1] - v[start], 0.5 * (v[start] + v[i - 1])))
+            start = None
+    return [float(mid) for _, mid in sorted(runs, reverse=True)[:UNEXPLAINED_PROBES]]
 
 
 def _soft_onset(model, q: np.ndarray, crossing) -> bool:
