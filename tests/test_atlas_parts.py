@@ -304,3 +304,21 @@ def test_probes_go_where_the_atlas_has_no_stable_state(compiled):
     br = _branch([20.0, 30.0], [0.02, 0.02], [0.01, 0.01])
     (mid,) = A._unexplained(m, q, (20.0, 40.0), [br])
     assert mid == pytest.approx(35.1, abs=0.3)
+
+
+def test_a_probe_cycle_that_newton_puts_on_a_known_branch_is_not_traced_again(compiled, monkeypatch):
+    """nonlinear9 at 113.6 kN: the probe at 12.92 m/s settles (delta0 = 0.2 rad) on a cycle
+    that collocation finds certainly unstable and on the lateral Hopf branch, and the one at
+    92.08 m/s is still modulated while its corrected cycle is that branch's stable one:
+    neither starts a branch (each retraced the family before, 2.4 s of the slice's 15 s)."""
+    from nlgshimmy.analysis.bifurcation import cycles as C
+    from nlgshimmy.analysis.bifurcation.cycles import CycleSettings
+
+    m = compiled("nonlinear9")
+    starts = []
+    original = C.continue_cycles
+    monkeypatch.setattr(C, "continue_cycles", lambda *a, **k: starts.append(k.get("start", ""))
+                        or original(*a, **k))
+    A._slice(m, m.param_vector(), 113636.36, (5.0, 100.0),
+             CycleSettings(ntst=30, h0=0.05, h_max=0.4, max_steps=200), probes=6)
+    assert [s for s in starts if s.startswith("settled run")] == []

@@ -215,7 +215,7 @@ def _probe(model, q: np.ndarray, v: float, v_bounds: tuple[float, float],
            settings: CycleSettings, branches: list[CycleBranch], notes: list[str]) -> None:
     """Settled runs from large disturbances at V = v; a cycle no branch holds starts two new
     branches (up and down in V) from the run."""
-    from .cycles import CycleError, CycleProblem, continue_cycles, start_from_simulation
+    from .cycles import CycleError, CycleProblem, _stability, continue_cycles, start_from_simulation
     from .settled_runs import CYCLE, LARGE_STARTS, LIMITS, PROBE_FIRST, PROBE_SIM, UNSETTLED, attractors
 
     fz = float(q[model.param_names.index("Fz")])
@@ -243,6 +243,14 @@ def _probe(model, q: np.ndarray, v: float, v_bounds: tuple[float, float],
         except CycleError as exc:
             notes.append(f"Fz = {fz:g}: the settled cycle at V = {v:g} ({out.text()}) gave no "
                          f"collocation start: {exc}")
+            continue
+        # the corrected cycle (exact amplitudes) is a branch's, with its stability (stable or
+        # uncertain; or certainly unstable: the run was on a small torus or a slow transient
+        # near it): the family is known
+        ps, de = (problem.amplitudes(u0)[problem.state_names.index(n)] for n in
+                  ("psi", "delta" if "delta" in problem.state_names else "psi"))
+        unstable = _stability(problem.multipliers(u0), settings.multiplier_tol)[0] > 0
+        if cycles_at(branches, v, ps, de, stable=not unstable, uncertain_stable=True):
             continue
         mesh0 = problem.system.mesh.copy()
         for direction in (1.0, -1.0):
