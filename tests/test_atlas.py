@@ -114,9 +114,14 @@ def test_klambda3_atlas_of_the_window_and_its_verification(compiled):
     grid point started on that branch's cycle of V = 7.795 m/s settles on it (psi 1.4377
     rad, delta 0.1144 rad after 120 s); its basin lies beyond the starts' |psi0| <= 0.95 rad
     (psi0 = +-0.99 rad decays too). So the verification reports exactly that point as a
-    disagreement of a right label, which this test pins. (The same run also disagrees at
-    (100 m/s, 73.3 kN): `no stable state found`, where every start settles on a torsional
-    cycle of psi 0.486 rad that no branch of the slice holds; not asserted here.)"""
+    disagreement of a right label, which this test pins.
+
+    At (100 m/s, 73.3 kN), the window's edge, every start settles on a torsional cycle of
+    psi 0.486 rad; the branch from the probe at 76.25 m/s holds it up to the edge, where
+    its last point lies at 99.99999999999999 m/s: the atlas called the point `no stable
+    state found` until a branch point covered the velocities within rounding of it. (The
+    run also disagrees at 200 kN, V ~ 30 m/s: a torsional cycle of psi 1.37 rad whose
+    branch from the probe at 28.75 m/s is cut as a jump at 29.29 m/s; not asserted.)"""
     from nlgshimmy.analysis.bifurcation.settled_runs import check_point
     from nlgshimmy.model.parameters import load_parameter_set
 
@@ -132,6 +137,8 @@ def test_klambda3_atlas_of_the_window_and_its_verification(compiled):
     assert atlas.labels()[i, 1] == "bistable"
     assert check_point(m, atlas, i, 1)[0] == "bistable"
     assert atlas.verification["by_region"]["bistable"] == [2, 1]
+    assert atlas.labels()[-1, 1] == "torsional shimmy"
+    assert check_point(m, atlas, len(atlas.v) - 1, 1)[0] == "torsional shimmy"
     out = [d for d in atlas.verification["disagree"] if d["label"] == "bistable"]
     assert len(out) == 1 and out[0]["observed"] == "stable"
     assert out[0]["V"] == pytest.approx(7.864, abs=0.01)
