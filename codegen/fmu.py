@@ -206,7 +206,7 @@ def ensure_parts(model: str, entry, force: bool = False) -> tuple[Path, dict, st
         run_c = _run_part_sources(entry)
         for src in run_c:
             shutil.copyfile(src, tmp / src.name)
-        for src in (build.RUN_DRIVER, FMU_C, FMU_H):
+        for src in (build.RUN_DRIVER, build.KERNELS, FMU_C, FMU_H):  # the driver includes kernels.h
             shutil.copyfile(src, tmp / src.name)
         for name, data in fmi2_headers().items():
             (tmp / name).write_bytes(data)
@@ -219,7 +219,7 @@ def ensure_parts(model: str, entry, force: bool = False) -> tuple[Path, dict, st
         t3 = time.perf_counter()
         info = {"key": key, "model": entry.model, "hash": entry.hash, "description": sym.description,
                 "sources": sources, "objects": objects, "sparsity": sparsity,
-                "headers": [*FMI2_HEADERS, FMU_H.name, build.RUN_DRIVER.name],
+                "headers": [*FMI2_HEADERS, FMU_H.name, build.RUN_DRIVER.name, build.KERNELS.name],
                 "timings_s": {"derive": t1 - t0, "casadi": t2 - t1, "compile": t3 - t2}}
         (tmp / "parts.json").write_text(json.dumps(info, indent=1))
         if folder.exists():
