@@ -229,8 +229,10 @@ def _alive(pids: set[int]) -> set[int]:
 
 
 def _map_argv(out: Path, *more: str) -> list[str]:
-    return [sys.executable, "-m", "nlgshimmy", "map", "--model", "nonlinear5", "--v-range", "10:90:10",
-            "--fz-range", "2e4:2e5:10", "--workers", "2", "--chunk-size", "2", "--no-progress", "--no-plot",
+    """A map that outlasts its first chunk by several seconds (400 points in chunks of 2): with
+    its runs in SIMD lanes a 100-point map could finish before the test's signal landed."""
+    return [sys.executable, "-m", "nlgshimmy", "map", "--model", "nonlinear5", "--v-range", "10:90:20",
+            "--fz-range", "2e4:2e5:20", "--workers", "2", "--chunk-size", "2", "--no-progress", "--no-plot",
             "--out", str(out), *more]
 
 
