@@ -241,8 +241,11 @@ def _start_map(out: Path, *more: str, session: bool = False) -> subprocess.Popen
     ``session`` it leads a process group of its own, as a job in a terminal does."""
     log = out.parent / f"{out.name}.log"
     with open(log, "w") as fh:
+        # SIGINT as in a terminal: a test run started in the background of a non-interactive
+        # shell (`cmd &`) inherits SIGINT ignored, and Python then never raises KeyboardInterrupt
         return subprocess.Popen(_map_argv(out, *more), stdout=fh, stderr=subprocess.STDOUT,
-                                start_new_session=session)
+                                start_new_session=session,
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 def _wait_for_chunk(proc: subprocess.Popen, out: Path) -> set[int]:

@@ -163,6 +163,11 @@ class DaskBackend:
 
     def __init__(self, address: str | None = None, workers: int = 2, timeout: float = 10.0):
         Client = _quiet_client_class()
+        import logging
+
+        tornado_log = logging.getLogger("tornado.application")
+        if not any(isinstance(f, _InterruptedSyncFilter) for f in tornado_log.filters):
+            tornado_log.addFilter(_InterruptedSyncFilter())
         self.address = address
         # not the process-wide default client: a failed or finished map must not leave one
         # behind (xarray would then take dask locks through it when writing NetCDF)
@@ -238,6 +243,19 @@ class DaskBackend:
 
     def close(self) -> None:
         self.client.close()
+
+
+class _InterruptedSyncFilter:
+    """Drops one known log record of distributed: a Ctrl-C during a blocking client call
+    (``distributed.utils.sync``) schedules its ``cancel`` callback, which fails with
+    "NameError: cannot access free variable 'future'" on the event loop and is logged by
+    tornado as an error with a traceback; the interrupt itself is handled (the map stops and
+    says where its points are). Every other record passes."""
+
+    def filter(self, record) -> bool:
+        exc = record.exc_info[1] if record.exc_info else None
+        return not (isinstance(exc, NameError) and "free variable 'future'" in str(exc)
+                    and "sync.<locals>.cancel" in record.getMessage())
 
 
 def _quiet_worker_logs() -> None:
