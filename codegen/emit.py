@@ -89,16 +89,12 @@ def _literal(v: float) -> str:
     return repr(float(v))
 
 
-#: the kernels with a lane variant ``<kernel>_l(args..., &bad)`` (codegen/kernels.h)
-_LANE_KERNELS = ("nlg_sin(", "nlg_cos(", "nlg_atan(", "nlg_pow(")
-
-
-def _lane_expr(expr: str) -> str:
-    """``expr`` with its kernel call made the lane variant's (one kernel per instruction)."""
-    for k in _LANE_KERNELS:
-        if expr.startswith(k):
-            return f"{k[:-1]}_l({expr[len(k):-1]},&bad)"
-    return expr
+#: the lane variants of the kernels (codegen/kernels.h): the same bits, ``bad`` set where the
+#: scalar kernel would call libm
+_LANE = {
+    ca.OP_SIN: "nlg_sin_l({0},&bad)", ca.OP_COS: "nlg_cos_l({0},&bad)",
+    ca.OP_ATAN: "nlg_atan_l({0},&bad)", ca.OP_POW: "nlg_pow_l({0},{1},&bad)",
+}
 
 
 def emit_function(fun: ca.Function, name: str, lanes: bool = False) -> str:
@@ -158,13 +154,15 @@ def emit_function(fun: ca.Function, name: str, lanes: bool = False) -> str:
         elif op == ca.OP_CONSTPOW:
             e = const.get(args[1])
             expr = (_power(args[0], e) if e is not None else None) or f"pow({args[0]},{args[1]})"
+        elif lanes and op in _LANE:
+            expr = _LANE[op].format(*args)
         elif op in _UNARY:
             expr = _UNARY[op].format(*args)
         elif op in _BINARY:
             expr = _BINARY[op].format(*args)
         else:
             raise EmitError(f"{fun.name()}: no C for CasADi operation {op}")
-        lines.append(f"  const double {v} = {_lane_expr(expr) if lanes else expr};")
+        lines.append(f"  const double {v} = {expr};")
     written = {tuple(outs[k]) for k in range(n) if ids[k] == ca.OP_OUTPUT}
     lines += [f"  r{i}[{_at(j)}] = 0.;" for i in range(fun.n_out()) for j in range(fun.nnz_out(i))
               if (i, j) not in written]

@@ -128,11 +128,13 @@ NLG_INLINE double nlg_atan_s(double a) {
   return s1 + s2;
 }
 
+/* atan of the reduction points 0.5, 1, 1.5, inf as hi + lo */
+static const double nlg_atanhi[4] = {4.63647609000806093515e-01, 7.85398163397448278999e-01,
+                                     9.82793723247329054082e-01, 1.57079632679489655800e+00};
+static const double nlg_atanlo[4] = {2.26987774529616870924e-17, 3.06161699786838301793e-17,
+                                     1.39033110312309984516e-17, 6.12323399573676603587e-17};
+
 NLG_INLINE double nlg_atan(double x) {
-  static const double atanhi[4] = {4.63647609000806093515e-01, 7.85398163397448278999e-01,
-                                   9.82793723247329054082e-01, 1.57079632679489655800e+00};
-  static const double atanlo[4] = {2.26987774529616870924e-17, 3.06161699786838301793e-17,
-                                   1.39033110312309984516e-17, 6.12323399573676603587e-17};
   double a = fabs(x), z;
   int id;
   if (NLG_UNLIKELY(!(a < 7.378697629483821e19))) return nlg_libm_atan(x);  /* 2^66, inf, NaN */
@@ -147,7 +149,7 @@ NLG_INLINE double nlg_atan(double x) {
   if (id < 0) a = x;
   double sa = nlg_atan_s(a);
   if (id < 0) return a - a * sa;
-  z = atanhi[id] - ((a * sa - atanlo[id]) - a);
+  z = nlg_atanhi[id] - ((a * sa - nlg_atanlo[id]) - a);
   return x < 0 ? -z : z;
 }
 
@@ -248,10 +250,9 @@ NLG_INLINE double nlg_atan_l(double x, int *bad) {
   /* id: -1 below 0.4375, 0 below 0.6875, 1 below 1.1875, 2 below 2.4375, else 3 */
   double num = b1 ? 2.0 * a - 1.0 : b2 ? a - 1.0 : b3 ? a - 1.5 : -1.0;
   double den = b1 ? 2.0 + a : b2 ? a + 1.0 : b3 ? 1.0 + 1.5 * a : a;
-  double hi = b1 ? 4.63647609000806093515e-01 : b2 ? 7.85398163397448278999e-01
-            : b3 ? 9.82793723247329054082e-01 : 1.57079632679489655800e+00;
-  double lo = b1 ? 2.26987774529616870924e-17 : b2 ? 3.06161699786838301793e-17
-            : b3 ? 1.39033110312309984516e-17 : 6.12323399573676603587e-17;
+  /* the table entries by selects (no gather in the lane loop) */
+  double hi = b1 ? nlg_atanhi[0] : b2 ? nlg_atanhi[1] : b3 ? nlg_atanhi[2] : nlg_atanhi[3];
+  double lo = b1 ? nlg_atanlo[0] : b2 ? nlg_atanlo[1] : b3 ? nlg_atanlo[2] : nlg_atanlo[3];
   a = b0 ? x : num / den;
   double sa = nlg_atan_s(a);
   double small = a - a * sa;

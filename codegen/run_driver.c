@@ -408,7 +408,8 @@ static void lu_solve(const double *A, const int *piv, int n, double *b) {
 }
 
 /* Dormand-Prince 5(4) coefficients */
-static const double C2 = 0.2, C3 = 0.3, C4 = 0.8, C5 = 8.0 / 9.0;
+/* the stage times c_s (index s = 1..7) */
+static const double DP_C[8] = {0.0, 0.0, 0.2, 0.3, 0.8, 8.0 / 9.0, 1.0, 1.0};
 static const double A21 = 0.2, A31 = 3.0 / 40.0, A32 = 9.0 / 40.0;
 static const double A41 = 44.0 / 45.0, A42 = -56.0 / 15.0, A43 = 32.0 / 9.0;
 static const double A51 = 19372.0 / 6561.0, A52 = -25360.0 / 2187.0, A53 = 64448.0 / 6561.0, A54 = -212.0 / 729.0;
@@ -581,27 +582,27 @@ static int lane_head(lane_t *L) {
   return 1;
 }
 
-/* Dormand-Prince stage s (2..7) of a lane: its input (y1, or ys for stage 6) and time */
+/* Dormand-Prince stage s (2..7) of a lane: its input (y1, or ys for stage 6) and time c_s */
 static double dp_stage_input(lane_t *L, int s) {
   int n = L->r->n, i;
   double h = L->h, *y = L->y, *y1 = L->y1;
   double *k1 = L->k[1], *k2 = L->k[2], *k3 = L->k[3], *k4 = L->k[4], *k5 = L->k[5], *k6 = L->k[6];
   switch (s) {
-    case 2: for (i = 0; i < n; i++) y1[i] = y[i] + h * A21 * k1[i]; return C2;
-    case 3: for (i = 0; i < n; i++) y1[i] = y[i] + h * (A31 * k1[i] + A32 * k2[i]); return C3;
-    case 4: for (i = 0; i < n; i++) y1[i] = y[i] + h * (A41 * k1[i] + A42 * k2[i] + A43 * k3[i]); return C4;
+    case 2: for (i = 0; i < n; i++) y1[i] = y[i] + h * A21 * k1[i]; break;
+    case 3: for (i = 0; i < n; i++) y1[i] = y[i] + h * (A31 * k1[i] + A32 * k2[i]); break;
+    case 4: for (i = 0; i < n; i++) y1[i] = y[i] + h * (A41 * k1[i] + A42 * k2[i] + A43 * k3[i]); break;
     case 5:
       for (i = 0; i < n; i++) y1[i] = y[i] + h * (A51 * k1[i] + A52 * k2[i] + A53 * k3[i] + A54 * k4[i]);
-      return C5;
+      break;
     case 6:
       for (i = 0; i < n; i++)
         L->ys[i] = y[i] + h * (A61 * k1[i] + A62 * k2[i] + A63 * k3[i] + A64 * k4[i] + A65 * k5[i]);
-      return 1.0;
+      break;
     default:
       for (i = 0; i < n; i++)
         y1[i] = y[i] + h * (A71 * k1[i] + A73 * k3[i] + A74 * k4[i] + A75 * k5[i] + A76 * k6[i]);
-      return 1.0;
   }
+  return DP_C[s];
 }
 
 static void dp_error(lane_t *L) {
@@ -624,7 +625,7 @@ extern const int nlg_rhs_lanes_n;
 
 /* the lanes' explicit step in point-minor layout (element i of column l at [i nl + l]) */
 typedef struct {
-  int nl, n, nq;
+  int n, nq;                       /* nl = NLG_LANES columns */
   double *q;                       /* [nq nl] the parameter terms */
   double *y, *k[8], *x, *ys, *y1;  /* [n nl] each (k[1..7]); x: the input of stages 2-5 */
   double *atol;                    /* [n nl] */
@@ -632,10 +633,11 @@ typedef struct {
   int bad[NLG_MAX_LANES];
 } vec_t;
 
-static int vec_init(vec_t *v, int nl, int n, int nq) {
+static int vec_init(vec_t *v, int n, int nq) {
+  const int nl = NLG_LANES;
   int j;
   memset(v, 0, sizeof *v);
-  v->nl = nl; v->n = n; v->nq = nq;
+  v->n = n; v->nq = nq;
   size_t sz = (size_t)n * (size_t)nl;
   double *mem = (double *)calloc(sz * 12 + (size_t)(nq > 0 ? nq : 1) * (size_t)nl, sizeof(double));
   if (!mem) return 0;
@@ -667,7 +669,6 @@ static void dp_stages_vec(lane_t *lanes, const int *idx, int m, vec_t *v) {
   }
   const double *Y = v->y, *K1 = v->k[1], *K2 = v->k[2], *K3 = v->k[3], *K4 = v->k[4], *K5 = v->k[5],
                *K6 = v->k[6], *K7 = v->k[7];
-  const double CS[8] = {0, 0, C2, C3, C4, C5, 1.0, 1.0};
   for (s = 2; s <= 7; s++) {
     double *in = s == 6 ? v->ys : s == 7 ? v->y1 : v->x;
     for (i = 0; i < n; i++) {
@@ -697,7 +698,7 @@ static void dp_stages_vec(lane_t *lanes, const int *idx, int m, vec_t *v) {
     for (e = 0; e < m; e++) {  /* time-varying parameters: their terms at this stage's time */
       lane_t *L = &lanes[idx[e]];
       if (L->r->n_sched <= 0) continue;
-      params_at(&L->c, L->t + CS[s] * L->h);
+      params_at(&L->c, L->t + DP_C[s] * L->h);
       call3(&L->c.cq, L->c.p, NULL, NULL, L->c.qv);
       for (i = 0; i < v->nq; i++) v->q[i * nl + idx[e]] = L->qv[i];
     }
@@ -960,7 +961,7 @@ long nlg_run_batch(nlg_run_t *runs, long count, const double *x0, const double *
   int n = runs[0].n;
   for (long j = 1; j < count; j++)
     if (runs[j].n != n) nl = 1;  /* not one model's runs: no shared vectors */
-  if (nl >= NLG_VECTOR_MIN && width == NLG_LANES && vec_init(&v, width, n, (int)q_sparsity_out(0)[0])) vp = &v;
+  if (nl >= NLG_VECTOR_MIN && width == NLG_LANES && vec_init(&v, n, (int)q_sparsity_out(0)[0])) vp = &v;
   for (s = 0; s < nl; s++) live[s] = refill(lanes, s, runs, count, &next, x0, p);
   for (;;) {
     for (s = 0, m = 0; s < nl; s++) if (live[s] && !lanes[s].stiff) idx[m++] = s;
