@@ -169,6 +169,7 @@ class DaskBackend:
         if not any(isinstance(f, _InterruptedSyncFilter) for f in tornado_log.filters):
             tornado_log.addFilter(_InterruptedSyncFilter())
         self.address = address
+        self._interrupted = False
         # not the process-wide default client: a failed or finished map must not leave one
         # behind (xarray would then take dask locks through it when writing NetCDF)
         if not address:
@@ -214,6 +215,7 @@ class DaskBackend:
                                          else ChunkFailure(f"task {fut.status}"))
         except BaseException:
             if not self.address:  # our own cluster: its workers' logs of being stopped are no news
+                self._interrupted = True
                 with contextlib.suppress(Exception):
                     self.client.run(_quiet_worker_logs)
             self.client.cancel(list(futures))
@@ -242,7 +244,22 @@ class DaskBackend:
                   f"finished chunks are kept)", file=sys.stderr, flush=True)
 
     def close(self) -> None:
-        self.client.close()
+        if not self._interrupted:
+            self.client.close()
+            return
+        # our own cluster after an interrupt: its scheduler, in this process, logs the workers'
+        # removal ("lost already computed tasks") and, when the client's comm closed first, a
+        # CRITICAL record with a CommClosedError traceback; none of it is news to the user,
+        # who was told where the finished points are. The level is restored afterwards.
+        import logging
+
+        log = logging.getLogger("distributed")
+        level = log.level
+        log.setLevel(logging.CRITICAL + 1)
+        try:
+            self.client.close()
+        finally:
+            log.setLevel(level)
 
 
 class _InterruptedSyncFilter:
