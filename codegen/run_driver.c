@@ -460,9 +460,20 @@ typedef struct {
   double t, T, hmax, h, hctrl, errn, facold, h_explicit, jac_t, h_keep;
   int st, use_layers, stiff, jac_ok, last_rejected, limited, clipped, bad, q_changed;
   long iasti, nonsti, slow_stiff, quiet_until, knot_next;
+  int stiff_paid, backoff;     /* this stiff stretch reached STIFF_GAIN; stretches in a row that did not */
 } lane_t;
 
 static const double HMIN_REL = 1e-14;
+/* stiffness switching (docs/simulation.md): the implicit pair is kept while its steps are at
+ * least STIFF_GAIN times the explicit step it took over from (a ROS4 step, f_x, LU and three
+ * scalar f, costs about that many Dormand-Prince steps of a run in SIMD lanes); after
+ * STIFF_SLOW shorter steps the run goes back to the explicit pair, whose stiffness test then
+ * waits STIFF_QUIET steps, doubled after each stretch that never reached the gain (up to
+ * 2^STIFF_BACKOFF_MAX times) */
+#define STIFF_GAIN 8.0
+#define STIFF_SLOW 20
+#define STIFF_QUIET 200
+#define STIFF_BACKOFF_MAX 6
 
 static void lane_close(lane_t *L) {
   nlg_run_t *r = L->r;
@@ -881,6 +892,7 @@ static int lane_tail(lane_t *L) {
         L->nonsti = 0;
         if (++L->iasti >= 15) {
           L->stiff = 1; r->stiff_switches++; L->iasti = 0; L->slow_stiff = 0; L->h_explicit = h; L->jac_ok = 0;
+          L->stiff_paid = 0;
         }
       } else if (++L->nonsti >= 6) L->iasti = 0;
     }
@@ -917,9 +929,11 @@ static int lane_tail(lane_t *L) {
   if (hnew > L->hmax) hnew = L->hmax;
   /* back from the implicit method when its steps are no longer than the explicit ones */
   if (L->stiff && r->stiff_mode == 1) {
-    if (h < 2.0 * L->h_explicit) L->slow_stiff++; else L->slow_stiff = 0;
-    if (L->slow_stiff >= 20) {
-      L->stiff = 0; L->slow_stiff = 0; L->quiet_until = r->steps + 200; L->facold = 1e-4;
+    if (h < STIFF_GAIN * L->h_explicit) L->slow_stiff++; else { L->slow_stiff = 0; L->stiff_paid = 1; }
+    if (L->slow_stiff >= STIFF_SLOW) {
+      L->backoff = L->stiff_paid ? 0 : (L->backoff < STIFF_BACKOFF_MAX ? L->backoff + 1 : L->backoff);
+      L->stiff = 0; L->slow_stiff = 0; L->quiet_until = r->steps + ((long)STIFF_QUIET << L->backoff);
+      L->facold = 1e-4;
       hnew = fmin(hnew, L->h_explicit);
     }
   }
