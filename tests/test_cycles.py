@@ -7,6 +7,7 @@ import pytest
 
 from nlgshimmy.analysis.bifurcation.cycle_result import CycleBranch
 from nlgshimmy.analysis.bifurcation.cycles import (
+    CycleError,
     CycleProblem,
     CycleSettings,
     continue_cycles,
@@ -99,6 +100,16 @@ def test_roessler_period_doubling_is_located_and_is_one(normal_forms):
         r = simulate(m, m.param_vector(ra=0.2, rb=0.2, rc=c), opts)
         assert r.status == "ok"
         assert _distinct_maxima(r.x[0][r.window_mask()]) == expect, c
+
+
+def test_a_decaying_oscillation_gives_no_cycle_start(compiled):
+    """nonlinear5 at 0.97 x its supercritical torsional Hopf velocity (Fz = 100 kN): a run
+    still swings after 4 s, but no cycle exists there, and Newton lands on the equilibrium."""
+    m = compiled("nonlinear5")
+    p = m.param_vector(Fz=1e5, V=0.97 * 8.0173)
+    pr = CycleProblem(m, p, "V")
+    with pytest.raises(CycleError, match="corrected onto the equilibrium"):
+        start_from_simulation(pr, t_end=4.0)
 
 
 def test_floquet_multipliers_match_variational_monodromy(compiled):

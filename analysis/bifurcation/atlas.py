@@ -249,6 +249,8 @@ def _probe(model, q: np.ndarray, v: float, v_bounds: tuple[float, float],
         # near it): the family is known
         ps, de = (problem.amplitudes(u0)[problem.state_names.index(n)] for n in
                   ("psi", "delta" if "delta" in problem.state_names else "psi"))
+        if problem.size(u0) < 0.5 * settings.hopf_amplitude:
+            continue  # a branch from it ends at once as reaching a Hopf point
         unstable = _stability(problem.multipliers(u0), settings.multiplier_tol)[0] > 0
         if cycles_at(branches, v, ps, de, stable=not unstable, uncertain_stable=True):
             continue

@@ -40,6 +40,9 @@ HOPF_SMALL = "reached a Hopf point (cycle amplitude below hopf_amplitude / 2)"
 HOPF_BOUNCE = "touched a Hopf point (the cycle shrank to < 5 % of its largest size and grew again)"
 HOPF_ENDS = (HOPF_FLIP, HOPF_SMALL, HOPF_BOUNCE)
 REMESH = "the mesh error estimate exceeds mesh_tol: new mesh"
+#: a cycle corrected from a run whose size (psi/delta amplitude) is below this fraction of
+#: the run's has collapsed onto the equilibrium (:func:`start_from_simulation`)
+COLLAPSE_RATIO = 1e-3
 
 
 class CycleError(RuntimeError):
@@ -354,6 +357,13 @@ def start_from_simulation(problem: CycleProblem, t_end: float = 30.0, window: fl
     res = solve_cycle(problem, u0)
     if not res.converged:
         raise CycleError(f"the simulated cycle did not converge on the mesh: {_failure(res)}")
+    # a slowly decaying oscillation corrects onto the equilibrium (a constant "cycle"):
+    # no cycle there, and continuing it would only refine the mesh on nothing
+    run_amp = max(0.5 * float(np.ptp(x[i])) for i in problem.rotations)
+    if problem.size(res.u) < COLLAPSE_RATIO * run_amp:
+        raise CycleError(f"the simulated oscillation (amplitude {run_amp:.3g} rad) corrected onto "
+                         f"the equilibrium (cycle amplitude {problem.size(res.u):.3g} rad): no "
+                         "cycle there")
     problem.set_reference(res.u)
     return res.u, run
 
