@@ -1,6 +1,7 @@
 """Instruction counts of generated run-routine calls, independent of the machine's load.
 
-``run_instructions(model, V, Fz, **options)`` runs one simulation in a fresh Python process
+``run_instructions(model, V, Fz, **options)`` runs one simulation (``batch_instructions(model,
+points, **options)``: the points [(V, Fz), ...] in SIMD lanes, ``simulate_many``) in a fresh Python process
 under ``valgrind --tool=callgrind`` with collection switched on only inside ctypes' foreign
 calls (``--toggle-collect=ffi_call*``): that is the generated run routine (``nlg_run`` and
 everything it calls, libm included), not Python, CasADi or numpy. valgrind hides AVX-512
@@ -25,18 +26,34 @@ import nlgshimmy
 from nlgshimmy.analysis.nonlinear.simulate import SimulationOptions, simulate
 a = json.loads(sys.argv[1])
 m = nlgshimmy.load(a["model"])
-r = simulate(m, m.param_vector(V=a["V"], Fz=a["Fz"]), SimulationOptions(**a["options"]))
-print(json.dumps({"library": m.run_library_path.name, **r.counters}))
+if "points" in a:
+    from nlgshimmy.analysis.nonlinear.simulate import simulate_many
+    P = [m.param_vector(V=v, Fz=f) for v, f in a["points"]]
+    rs = simulate_many(m, P, SimulationOptions(**a["options"]))
+else:
+    rs = [simulate(m, m.param_vector(V=a["V"], Fz=a["Fz"]), SimulationOptions(**a["options"]))]
+counters = {k: sum(r.counters[k] for r in rs) for k in rs[0].counters}
+print(json.dumps({"library": m.run_library_path.name, **counters}))
 """
 
 
 def run_instructions(model: str, V: float, Fz: float, **options) -> dict | None:
     """{"instructions": ..., "library": ..., counters...} of one run, or None without valgrind."""
+    return _counted({"model": model, "V": V, "Fz": Fz, "options": options})
+
+
+def batch_instructions(model: str, points: list[tuple[float, float]], **options) -> dict | None:
+    """As :func:`run_instructions` for the runs at points [(V [m/s], Fz [N]), ...] in SIMD
+    lanes (valgrind: the lanes of the measured library, 4 at x86-64-v3); counters summed."""
+    return _counted({"model": model, "points": [list(map(float, p)) for p in points], "options": options})
+
+
+def _counted(job: dict) -> dict | None:
     if shutil.which("valgrind") is None:
         return None
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "callgrind.out"
-        arg = json.dumps({"model": model, "V": V, "Fz": Fz, "options": options})
+        arg = json.dumps(job)
         res = subprocess.run(["valgrind", "--tool=callgrind", "--toggle-collect=ffi_call*",
                               f"--callgrind-out-file={out}", sys.executable, "-c", _CHILD, arg],
                              capture_output=True, text=True)

@@ -457,7 +457,7 @@ typedef struct {
   int *piv, *side;
   double *y, *y1, *ys, *k[8], *er, *dc, *xt, *vt, *f1, *f2, *ft, *sb0, *sb1, *sbt, *J, *W;  /* k[1..7] */
   dense_t d;
-  double t, T, hmax, h, hctrl, errn, facold, h_explicit, jac_t, h_keep;
+  double t, T, hmax, h, hctrl, errn, log_facold, h_explicit, jac_t, h_keep;  /* log_facold: ln max(err, 1e-4) */
   int st, use_layers, stiff, jac_ok, last_rejected, limited, clipped, bad, q_changed;
   long iasti, nonsti, slow_stiff, quiet_until, knot_next;
   int stiff_paid, backoff;     /* this stiff stretch reached STIFF_GAIN; stretches in a row that did not */
@@ -474,6 +474,8 @@ static const double HMIN_REL = 1e-14;
 #define STIFF_SLOW 20
 #define STIFF_QUIET 200
 #define STIFF_BACKOFF_MAX 6
+/* ln 1e-4: the PI controller's floor on the previous error */
+static const double LOG_ERR_FLOOR = -9.2103403719761836;
 
 static void lane_close(lane_t *L) {
   nlg_run_t *r = L->r;
@@ -558,7 +560,7 @@ static int lane_open(lane_t *L, nlg_run_t *r, const double *x0, const double *p)
       if (fabs(L->sb0[i]) > r->layer_margin * L->sb0[nsw + i]) L->side[i] = L->sb0[i] > 0 ? 1 : -1;
   }
   L->stiff = r->stiff_mode == 2;
-  L->facold = 1e-4;
+  L->log_facold = LOG_ERR_FLOOR;
   L->jac_t = -1;
   return 1;
 }
@@ -682,29 +684,36 @@ static void dp_stages_vec(lane_t *lanes, const int *idx, int m, vec_t *v) {
                *K6 = v->k[6], *K7 = v->k[7];
   for (s = 2; s <= 7; s++) {
     double *in = s == 6 ? v->ys : s == 7 ? v->y1 : v->x;
-    for (i = 0; i < n; i++) {
-      const int o = i * nl;
-      switch (s) {
-        case 2: NLG_SIMD for (l = 0; l < nl; l++) in[o + l] = Y[o + l] + h[l] * A21 * K1[o + l]; break;
-        case 3: NLG_SIMD for (l = 0; l < nl; l++) in[o + l] = Y[o + l] + h[l] * (A31 * K1[o + l] + A32 * K2[o + l]); break;
-        case 4:
+    switch (s) {  /* outside the state loop: one jump per stage, not one per state */
+      case 2:
+        for (i = 0; i < n * nl; i += nl)
+          NLG_SIMD for (l = 0; l < nl; l++) in[i + l] = Y[i + l] + h[l] * A21 * K1[i + l];
+        break;
+      case 3:
+        for (i = 0; i < n * nl; i += nl)
+          NLG_SIMD for (l = 0; l < nl; l++) in[i + l] = Y[i + l] + h[l] * (A31 * K1[i + l] + A32 * K2[i + l]);
+        break;
+      case 4:
+        for (i = 0; i < n * nl; i += nl)
           NLG_SIMD for (l = 0; l < nl; l++)
-            in[o + l] = Y[o + l] + h[l] * (A41 * K1[o + l] + A42 * K2[o + l] + A43 * K3[o + l]);
-          break;
-        case 5:
+            in[i + l] = Y[i + l] + h[l] * (A41 * K1[i + l] + A42 * K2[i + l] + A43 * K3[i + l]);
+        break;
+      case 5:
+        for (i = 0; i < n * nl; i += nl)
           NLG_SIMD for (l = 0; l < nl; l++)
-            in[o + l] = Y[o + l] + h[l] * (A51 * K1[o + l] + A52 * K2[o + l] + A53 * K3[o + l] + A54 * K4[o + l]);
-          break;
-        case 6:
+            in[i + l] = Y[i + l] + h[l] * (A51 * K1[i + l] + A52 * K2[i + l] + A53 * K3[i + l] + A54 * K4[i + l]);
+        break;
+      case 6:
+        for (i = 0; i < n * nl; i += nl)
           NLG_SIMD for (l = 0; l < nl; l++)
-            in[o + l] = Y[o + l] + h[l] * (A61 * K1[o + l] + A62 * K2[o + l] + A63 * K3[o + l] + A64 * K4[o + l]
-                                           + A65 * K5[o + l]);
-          break;
-        default:
+            in[i + l] = Y[i + l] + h[l] * (A61 * K1[i + l] + A62 * K2[i + l] + A63 * K3[i + l] + A64 * K4[i + l]
+                                           + A65 * K5[i + l]);
+        break;
+      default:
+        for (i = 0; i < n * nl; i += nl)
           NLG_SIMD for (l = 0; l < nl; l++)
-            in[o + l] = Y[o + l] + h[l] * (A71 * K1[o + l] + A73 * K3[o + l] + A74 * K4[o + l] + A75 * K5[o + l]
-                                           + A76 * K6[o + l]);
-      }
+            in[i + l] = Y[i + l] + h[l] * (A71 * K1[i + l] + A73 * K3[i + l] + A74 * K4[i + l] + A75 * K5[i + l]
+                                           + A76 * K6[i + l]);
     }
     for (e = 0; e < m; e++) {  /* time-varying parameters: their terms at this stage's time */
       lane_t *L = &lanes[idx[e]];
@@ -744,10 +753,11 @@ static void dp_stages_vec(lane_t *lanes, const int *idx, int m, vec_t *v) {
       v->ss[l] += q * q;
     }
   }
+  NLG_SIMD for (l = 0; l < nl; l++) v->ss[l] = sqrt(v->ss[l] / n);  /* the error norms, in one vector op */
   for (e = 0; e < m; e++) {  /* back to the lane: what lane_tail reads */
     lane_t *L = &lanes[idx[e]];
     int c = idx[e], j;
-    double sn = sqrt(v->ss[c] / n);
+    double sn = v->ss[c];
     L->errn = L->bad ? INFINITY : isfinite(sn) ? sn : INFINITY;
     for (i = 0; i < n; i++) { L->y1[i] = Y1[i * nl + c]; L->ys[i] = v->ys[i * nl + c]; }
     for (j = 3; j <= 7; j++) for (i = 0; i < n; i++) L->k[j][i] = v->k[j][i * nl + c];
@@ -913,11 +923,13 @@ static int lane_tail(lane_t *L) {
   /* PI control (Hairer's dopri5, beta = 0.04) or elementary control for the 4(3) Rosenbrock pair */
   double fac;
   if (d->kind == 0) {
-    double fac11 = pow(fmax(errn, 1e-10), 0.2 - 0.04 * 0.75);
-    fac = fac11 / pow(L->facold, 0.04);
+    /* Hairer's PI controller, err^0.17 / facold^0.04, in logarithms: one log and one exp per
+       step instead of two pow (the pow calls were 5 % of a map's time) */
+    double lg = log(fmax(errn, 1e-10));
+    fac = exp((0.2 - 0.04 * 0.75) * lg - 0.04 * L->log_facold);
     fac = fmax(0.1, fmin(5.0, fac / 0.9));
     hnew = h / fac;
-    L->facold = fmax(errn, 1e-4);
+    L->log_facold = lg > LOG_ERR_FLOOR ? lg : LOG_ERR_FLOOR;
   } else {
     fac = 0.9 * pow(fmax(errn, 1e-10), -0.25);
     hnew = h * fmin(5.0, fmax(0.2, fac));
@@ -933,7 +945,7 @@ static int lane_tail(lane_t *L) {
     if (L->slow_stiff >= STIFF_SLOW) {
       L->backoff = L->stiff_paid ? 0 : (L->backoff < STIFF_BACKOFF_MAX ? L->backoff + 1 : L->backoff);
       L->stiff = 0; L->slow_stiff = 0; L->quiet_until = r->steps + ((long)STIFF_QUIET << L->backoff);
-      L->facold = 1e-4;
+      L->log_facold = LOG_ERR_FLOOR;
       hnew = fmin(hnew, L->h_explicit);
     }
   }
