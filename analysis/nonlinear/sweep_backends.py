@@ -82,7 +82,6 @@ def _init_worker(manifest_path: str, parent_pid: int | None = None) -> None:
     if parent_pid is not None:
         die_with_parent(parent_pid)
     no_named_semaphores()
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
     worker_model(manifest_path)
 
 
@@ -139,7 +138,8 @@ class ProcessBackend:
         ctx = mp.get_context("spawn")  # no fork of a process holding CasADi / threads
         pool = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_init_worker,
                                    initargs=(manifest, os.getpid()))
-        futures = {pool.submit(task, manifest, cid, *args): cid for cid, *args in chunks}
+        with single_threaded_libraries_in_children():  # the workers start on the first submits
+            futures = {pool.submit(task, manifest, cid, *args): cid for cid, *args in chunks}
         try:
             for fut in as_completed(futures):
                 exc = fut.exception()
@@ -173,7 +173,7 @@ class DaskBackend:
         # not the process-wide default client: a failed or finished map must not leave one
         # behind (xarray would then take dask locks through it when writing NetCDF)
         if not address:
-            with _sigint_ignored_in_children():
+            with _sigint_ignored_in_children(), single_threaded_libraries_in_children():
                 self.client = Client(processes=True, n_workers=workers, threads_per_worker=1,
                                      dashboard_address=None, set_as_default=False)
             return
@@ -282,6 +282,28 @@ def _quiet_worker_logs() -> None:
     import logging
 
     logging.getLogger("distributed").setLevel(logging.CRITICAL)
+
+
+#: thread counts of the numerical libraries a worker loads (OpenBLAS, OpenMP): read when the
+#: library loads, i.e. from the environment the worker process starts with
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def single_threaded_libraries_in_children():
+    """Worker processes started inside this block get one thread per numerical library
+    (unless the user's environment sets a count): a map already runs one worker per core, and
+    each worker's OpenBLAS thread spinning after a call took CPU from the other worker. Set
+    in the parent, since a spawned worker imports numpy before any initializer runs; the
+    parent's own environment is restored afterwards."""
+    added = [k for k in THREAD_VARIABLES if k not in os.environ]
+    for k in added:
+        os.environ[k] = "1"
+    try:
+        yield
+    finally:
+        for k in added:
+            os.environ.pop(k, None)
 
 
 @contextlib.contextmanager
