@@ -853,10 +853,11 @@ static int lane_tail(lane_t *L) {
   for (i = 0; i < n; i++) {
     double ydiff = y1[i] - y[i], bspl = h * k[1][i] - ydiff;
     dc[i] = y[i]; dc[nd + i] = ydiff; dc[2 * nd + i] = bspl; dc[3 * nd + i] = -h * k[7][i] + ydiff - bspl;
-    dc[4 * nd + i] = stiff ? 0.0
-                           : h * (D1 * k[1][i] + D3 * k[3][i] + D4 * k[4][i] + D5 * k[5][i] + D6 * k[6][i]
-                                  + D7 * k[7][i]);
   }
+  if (stiff) memset(dc + 4 * nd, 0, sizeof(double) * nd);
+  else  /* a loop of its own, without the branch: vectorized */
+    for (i = 0; i < n; i++)
+      dc[4 * nd + i] = h * (D1 * k[1][i] + D3 * k[3][i] + D4 * k[4][i] + D5 * k[5][i] + D6 * k[6][i] + D7 * k[7][i]);
   if (L->use_layers) {
     switching(c, t + h, y1, k[7], L->sb1);
     double th;
