@@ -12,16 +12,21 @@ recommended psi0=0.01,0.05,0.2 delta0=0.01), serial, in the same process: runs p
 the time ratio and the ratio of integrator steps (deterministic), and the multistable points
 found. SIMD lanes: the sub-grid's runs one by one (``simulate``) and in lanes
 (``simulate_many``, what maps use) in the same process, interleaved ``--repeat`` times: the
-time ratio, the lane width and vector unit, and whether every run is identical.
+time ratio, the lane width and vector unit, and whether every run is identical; and, under
+callgrind (``bench/instructions.py``, skipped without valgrind or with ``--skip-instructions``),
+the instructions of a 4 x 4 grid's runs in lanes (valgrind hides AVX-512: the x86-64-v3
+library, 4 lanes), a count that does not move with the machine's load.
 Usage: ``python bench/bench_map.py [--model coulomb9] [--n 50] [--n-per-run 10]
 [--n-speedup N] [--dask] [--skip-baseline] [--starts "psi0=... delta0=..." | --starts none]
-[--only-starts] [--only-lanes] [--repeat 3]``.
+[--only-starts] [--only-lanes] [--repeat 3] [--skip-instructions]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -30,6 +35,9 @@ from nlgshimmy.analysis.nonlinear.attractors import RECOMMENDED_STARTS, parse_st
 from nlgshimmy.analysis.nonlinear.maps import plan_map, run_map
 from nlgshimmy.analysis.nonlinear.run_driver import batch_lanes
 from nlgshimmy.analysis.nonlinear.simulate import SimulationOptions, simulate, simulate_many
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from instructions import batch_instructions  # noqa: E402  (bench/instructions.py)
 
 V_RANGE = (5.0, 100.0)
 FZ_RANGE = (1e4, 2e5)
@@ -103,6 +111,17 @@ def lanes_vs_scalar(model, n: int, repeat: int) -> None:
           f"{same} of {n * n} runs identical; {f} f evaluations, {stiff:.1%} of steps stiff")
 
 
+def lane_instructions(model) -> None:
+    """Instructions of the 4 x 4 grid's runs in lanes, under callgrind."""
+    pts = [(v, f) for v in np.linspace(*V_RANGE, 4) for f in np.linspace(*FZ_RANGE, 4)]
+    got = batch_instructions(model.name, pts)
+    if got is None:
+        print("LANE INSTRUCTIONS skipped: valgrind not installed")
+        return
+    print(f"LANE INSTRUCTIONS {model.name} 4x4 in lanes ({got['library']}): "
+          f"{got['instructions'] / 1e6:.1f} M instructions, {got['f_evals']} f evaluations, {got['steps']} steps, {got['stiff_steps']} stiff")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default="coulomb9")
@@ -117,10 +136,13 @@ def main() -> None:
     ap.add_argument("--only-starts", action="store_true", help="only the multi-start cost line")
     ap.add_argument("--only-lanes", action="store_true", help="only the SIMD-lanes line")
     ap.add_argument("--repeat", type=int, default=3, help="interleaved repeats of the lanes line")
+    ap.add_argument("--skip-instructions", action="store_true", help="no callgrind count of the lanes")
     a = ap.parse_args()
     m = nlgshimmy.load(a.model)
     k = a.n_per_run
     lanes_vs_scalar(m, k, a.repeat)
+    if not a.skip_instructions:
+        lane_instructions(m)
     if a.only_lanes:
         return
     if a.starts != "none":
