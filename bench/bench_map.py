@@ -119,7 +119,8 @@ def lane_instructions(model) -> None:
         print("LANE INSTRUCTIONS skipped: valgrind not installed")
         return
     print(f"LANE INSTRUCTIONS {model.name} 4x4 in lanes ({got['library']}): "
-          f"{got['instructions'] / 1e6:.1f} M instructions, {got['f_evals']} f evaluations, {got['steps']} steps, {got['stiff_steps']} stiff")
+          f"{got['instructions'] / 1e6:.1f} M instructions, {got['f_evals']} f evaluations, "
+          f"{got['steps']} steps, {got['stiff_steps']} stiff")
 
 
 def main() -> None:
