@@ -129,17 +129,36 @@ def _slice(model, p: np.ndarray, fz: float, v_range: tuple[float, float],
         vs = list(lo_p + (hi_p - lo_p) * (np.arange(probes) + 0.5) / probes)
         vs += [c.value * (1 + s * HOPF_PROBE_OFFSET) for c in hopfs
                if not _soft_onset(model, q, c) for s in (-1, 1)]
-        for v in sorted(x for x in vs if lo_p <= x <= hi_p):
-            # stable cycles of both modes known: whatever a probe finds, the region here is
-            # `two stable cycles` or `bistable` already
-            if {mode for mode, *_ in cycles_at(branches, float(v))} >= {"torsional", "lateral"}:
-                continue
-            _probe(model, q, float(v), (lo, v_range[1]), settings, branches, notes)
+        # stable cycles of both modes known: whatever a probe finds, the region here is
+        # `two stable cycles` or `bistable` already (asked again before each probe: an
+        # earlier probe's branches may have made it so)
+        vs = [float(x) for x in sorted(vs) if lo_p <= x <= hi_p and not _both_known(branches, x)]
+        for v, outs in zip(vs, _probe_runs(model, q, vs), strict=True):
+            if not _both_known(branches, v):
+                _probe(model, q, v, v_range, settings, branches, notes, outs)
         # where straight rolling is unstable and no stable cycle is known the gear must go
         # somewhere: probe there too (a family the regular probes passed by)
-        for v in _unexplained(model, q, (lo_p, hi_p), branches):
-            _probe(model, q, v, (lo, v_range[1]), settings, branches, notes)
+        vs = _unexplained(model, q, (lo_p, hi_p), branches)
+        for v, outs in zip(vs, _probe_runs(model, q, vs), strict=True):
+            _probe(model, q, v, v_range, settings, branches, notes, outs)
     return fz, branches, notes
+
+
+def _both_known(branches: list[CycleBranch], v: float) -> bool:
+    """Stable cycles of both modes are known at V = v [m/s]."""
+    return {mode for mode, *_ in cycles_at(branches, float(v))} >= {"torsional", "lateral"}
+
+
+def _probe_runs(model, q: np.ndarray, vs: list[float]) -> list:
+    """The probes' settled runs (:data:`.settled_runs.LARGE_STARTS`) at every V in ``vs``
+    (q's other parameters), all in one batch of SIMD lanes."""
+    from .settled_runs import LARGE_STARTS, PROBE_FIRST, PROBE_SIM, attractors_at
+
+    if not vs:
+        return []
+    P = np.repeat(q[None, :], len(vs), axis=0)
+    P[:, model.param_names.index("V")] = vs
+    return attractors_at(model, P, LARGE_STARTS, PROBE_SIM, first=PROBE_FIRST)
 
 
 def _unexplained(model, q: np.ndarray, v_range: tuple[float, float],
@@ -212,17 +231,19 @@ def _hopf_branch(model, q: np.ndarray, crossing, v_bounds: tuple[float, float],
 
 
 def _probe(model, q: np.ndarray, v: float, v_bounds: tuple[float, float],
-           settings: CycleSettings, branches: list[CycleBranch], notes: list[str]) -> None:
-    """Settled runs from large disturbances at V = v; a cycle no branch holds starts two new
-    branches (up and down in V) from the run."""
+           settings: CycleSettings, branches: list[CycleBranch], notes: list[str],
+           outcomes: list | None = None) -> None:
+    """Settled runs from large disturbances at V = v (``outcomes``: those runs, from
+    :func:`_probe_runs`); a cycle no branch holds starts two new branches (up and down in
+    V) from the run."""
     from .cycles import CycleError, CycleProblem, _stability, continue_cycles, start_from_simulation
-    from .settled_runs import CYCLE, LARGE_STARTS, LIMITS, PROBE_FIRST, PROBE_SIM, UNSETTLED, attractors
+    from .settled_runs import CYCLE, LIMITS, UNSETTLED
 
     fz = float(q[model.param_names.index("Fz")])
     qv = q.copy()
     qv[model.param_names.index("V")] = v
     seen: list = []
-    for out in attractors(model, qv, LARGE_STARTS, PROBE_SIM, first=PROBE_FIRST):
+    for out in outcomes if outcomes is not None else _probe_runs(model, q, [v])[0]:
         if any(abs(out.psi_amp - o.psi_amp) <= SAME_CYCLE_RTOL * max(out.psi_amp, o.psi_amp)
                for o in seen):
             continue  # the same cycle as an earlier start's

@@ -1,7 +1,8 @@
 """Where time integrations settle: multi-start runs at one point, and the atlas's check.
 
 :func:`attractors` runs :data:`STARTS` (small and large psi0 and delta0 on the static
-equilibrium) at one point through :func:`..nonlinear.attractors.run_starts` and says for
+equilibrium) at one point (:func:`attractors_at`: at several, all runs in SIMD lanes) and
+groups them as :func:`..nonlinear.attractors.run_starts` does; it says for
 each start where it settled (:class:`Outcome`): on the ``equilibrium``, on a periodic
 ``cycle`` (a settled shimmy class whose peaks over the last window vary by less than
 ``MODULATION_TOL``: a torus' modulated motion is not a cycle), ``unsettled`` (still growing
@@ -22,9 +23,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..nonlinear.attractors import PointAttractors, Start, group_attractors, run_starts
+from ..nonlinear.attractors import PointAttractors, Start, group_attractors
 from ..nonlinear.metrics import MetricOptions
-from ..nonlinear.simulate import SimulationOptions, StateLimits, simulate
+from ..nonlinear.simulate import SimulationOptions, StateLimits, simulate, simulate_many
 
 #: small and large disturbances (psi0, delta0 [rad] on the static equilibrium); 0.95 rad is
 #: inside the large torsional cycles' basin (they reach 1.08-1.47 rad on seed-table1-klambda3)
@@ -89,25 +90,44 @@ def attractors(model, p: np.ndarray, starts=STARTS, sim: SimulationOptions = SIM
     it stopped, the same window at the end) only with the runs that have not settled by
     then: a run already on the equilibrium or on a periodic cycle stays there.
     """
-    if first is None or first >= sim.t_end:
-        return _outcomes(model, run_starts(model, p, starts, sim, keep_results=True))
-    outs = _outcomes(model, run_starts(model, p, starts, replace(sim, t_end=first),
-                                       keep_results=True))
+    return attractors_at(model, [p], starts, sim, first)[0]
+
+
+def attractors_at(model, points, starts=STARTS, sim: SimulationOptions = SIM,
+                  first: float | None = None) -> list[list[Outcome]]:
+    """:func:`attractors` at every parameter row of ``points`` [k, np]: the (first) runs of
+    all points and starts advance together in SIMD lanes (one ``simulate_many`` call, each
+    run bit for bit the one :func:`simulate` gives)."""
+    points = np.atleast_2d(np.asarray(points, dtype=float))
+    short = first is not None and first < sim.t_end
+    opts = [s.options(replace(sim, t_end=first) if short else sim) for s in starts]
+    runs = simulate_many(model, np.repeat(points, len(starts), axis=0), opts * len(points))
+    n = len(starts)
+    out = [_outcomes(model, _grouped(starts, runs[k * n:(k + 1) * n]))
+           for k in range(len(points))]
+    if not short:
+        return out
     rest = replace(sim, t_end=sim.t_end - first)
-    for k, o in enumerate(outs):
-        if o.kind == UNSETTLED:  # the rest of the run, from its end state
-            r = simulate(model, p, rest, x0=o.x_end)
-            m = r.metrics(MetricOptions())
-            of, atts = group_attractors([m.classification], [m.psi_amp], [m.delta_amp],
-                                        [m.frequency], None, MetricOptions().stable_amplitude,
-                                        [m.growth_rate])
-            outs[k] = _outcomes(model, PointAttractors((Start(*o.start),), (m,), tuple(atts),
-                                                       tuple(of), (r,)))[0]
-    return outs
+    for p, outs in zip(points, out, strict=True):
+        for k, o in enumerate(outs):
+            if o.kind == UNSETTLED:  # the rest of the run, from its end state
+                r = simulate(model, p, rest, x0=o.x_end)
+                outs[k] = _outcomes(model, _grouped((Start(*o.start),), [r]))[0]
+    return out
+
+
+def _grouped(starts, runs) -> PointAttractors:
+    """The runs of ``starts`` at one point grouped into attractors (kept results)."""
+    met = MetricOptions()
+    ms = [r.metrics(met) for r in runs]
+    of, atts = group_attractors([m.classification for m in ms], [m.psi_amp for m in ms],
+                                [m.delta_amp for m in ms], [m.frequency for m in ms], None,
+                                met.stable_amplitude, [m.growth_rate for m in ms])
+    return PointAttractors(tuple(starts), tuple(ms), tuple(atts), tuple(of), tuple(runs))
 
 
 def _outcomes(model, pa: PointAttractors) -> list[Outcome]:
-    """The :class:`Outcome` of every run of a ``run_starts`` result (kept results)."""
+    """The :class:`Outcome` of every run of a :func:`_grouped` result."""
     outs = []
     for s, m, r, k in zip(pa.starts, pa.metrics, pa.results, pa.attractor_of, strict=True):
         start = (s.psi0, s.delta0)
