@@ -27,6 +27,10 @@
 #endif
 typedef double casadi_real;
 
+/* an elementwise loop in vector ops (-fopenmp-simd): no reassociation, so the same bits */
+#define NLG_PRAGMA(x) _Pragma(#x)
+#define NLG_SIMD NLG_PRAGMA(omp simd)
+
 typedef int (*nlg_fun)(const casadi_real **, casadi_real **, casadi_int *, casadi_real *, int);
 typedef int (*nlg_work)(casadi_int *, casadi_int *, casadi_int *, casadi_int *);
 
@@ -221,7 +225,7 @@ static double dense_slope(const dense_t *d, int n, int i, double th) {
 
 static void dense_state(const dense_t *d, int n, double th, double *x) {
   int i;
-  for (i = 0; i < n; i++) x[i] = dense_at(d, n, i, th);
+  NLG_SIMD for (i = 0; i < n; i++) x[i] = dense_at(d, n, i, th);
 }
 
 /* extrema of the tracked states inside the accepted step [d->t, d->t + d->h] */
@@ -633,9 +637,6 @@ extern const int nlg_rhs_lanes_n;
 /* fewer explicit lanes than this in a stage: the scalar f per lane is cheaper */
 #define NLG_VECTOR_MIN 3
 
-#define NLG_PRAGMA(x) _Pragma(#x)
-#define NLG_SIMD NLG_PRAGMA(omp simd)
-
 /* the lanes' explicit step in point-minor layout (element i of column l at [i nl + l]) */
 typedef struct {
   int n, nq;                       /* nl = NLG_LANES columns */
@@ -734,12 +735,14 @@ static void dp_stages_vec(lane_t *lanes, const int *idx, int m, vec_t *v) {
         for (i = 0; i < n; i++) ks[i * nl + c] = L->f1[i];
       }
     }
-    int nonfinite[NLG_MAX_LANES] = {0};
+    /* finiteness of each lane's f in vector ops: a sum of f_i * 0 is NaN iff some f_i is
+       infinite or NaN (IEEE: the product is not folded without -ffast-math) */
+    double zero_sum[NLG_MAX_LANES] = {0};
     for (i = 0; i < n; i++) {
       const int o = i * nl;
-      NLG_SIMD for (l = 0; l < nl; l++) nonfinite[l] |= !(fabs(ks[o + l]) <= 1.7976931348623157e308);
+      NLG_SIMD for (l = 0; l < nl; l++) zero_sum[l] += ks[o + l] * 0.0;
     }
-    for (e = 0; e < m; e++) if (nonfinite[idx[e]]) lanes[idx[e]].bad = 1;
+    for (e = 0; e < m; e++) if (zero_sum[idx[e]] != 0.0) lanes[idx[e]].bad = 1;
   }
   const double *Y1 = v->y1, *AT = v->atol;
   for (l = 0; l < nl; l++) v->ss[l] = 0;
@@ -850,13 +853,13 @@ static int lane_tail(lane_t *L) {
   d->t = t; d->h = h;
   /* r1..r4 from (y, h f(y), y1, h f(y1)); r5 = 0 (the cubic Hermite) for the Rosenbrock pair */
   d->kind = stiff;
-  for (i = 0; i < n; i++) {
+  NLG_SIMD for (i = 0; i < n; i++) {
     double ydiff = y1[i] - y[i], bspl = h * k[1][i] - ydiff;
     dc[i] = y[i]; dc[nd + i] = ydiff; dc[2 * nd + i] = bspl; dc[3 * nd + i] = -h * k[7][i] + ydiff - bspl;
   }
   if (stiff) memset(dc + 4 * nd, 0, sizeof(double) * nd);
-  else  /* a loop of its own, without the branch: vectorized */
-    for (i = 0; i < n; i++)
+  else  /* a loop of its own, without the branch */
+    NLG_SIMD for (i = 0; i < n; i++)
       dc[4 * nd + i] = h * (D1 * k[1][i] + D3 * k[3][i] + D4 * k[4][i] + D5 * k[5][i] + D6 * k[6][i] + D7 * k[7][i]);
   if (L->use_layers) {
     switching(c, t + h, y1, k[7], L->sb1);
