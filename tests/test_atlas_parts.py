@@ -180,6 +180,25 @@ def test_probe_runs_go_on_only_while_unsettled(compiled, monkeypatch):
     assert len(calls) == 1  # only the psi0 start was run on: delta0 = 0.2 had settled
 
 
+def test_probe_runs_of_several_points_in_lanes_are_the_runs_one_by_one(compiled):
+    """The probes' runs of a slice in one batch of SIMD lanes (attractors_at) end exactly
+    where each point's own runs end: nonlinear5 at 113.6 kN, 5 m/s (a slowly decaying
+    lateral swing, unsettled after 60 s), 20 m/s (a torsional and a lateral cycle) and
+    60.42 m/s (a run goes on past 20 s to the lateral cycle)."""
+    from nlgshimmy.analysis.bifurcation import settled_runs as S
+
+    m = compiled("nonlinear5")
+    P = np.array([m.param_vector(V=v, Fz=113636.0) for v in (5.0, 20.0, 60.42)])
+    both = S.attractors_at(m, P, S.LARGE_STARTS, S.PROBE_SIM, first=S.PROBE_FIRST)
+    for p, outs in zip(P, both, strict=True):
+        alone = S.attractors(m, p, S.LARGE_STARTS, S.PROBE_SIM, first=S.PROBE_FIRST)
+        assert [o.kind for o in outs] == [o.kind for o in alone]
+        for a, b in zip(outs, alone, strict=True):
+            assert np.array_equal(a.x_end, b.x_end) and a.psi_amp == b.psi_amp
+    assert [[o.kind for o in outs] for outs in both] == [[S.UNSETTLED] * 2] + [[S.CYCLE] * 2] * 2
+    assert both[1][0].psi_amp > 10 * both[1][1].psi_amp  # torsional, lateral
+
+
 def test_hopf_probes_only_next_to_hard_onsets(compiled):
     """The probes 3 % beside a Hopf point look for a hard onset's large cycle: nonlinear5's
     torsional point at 100 kN (V = 8.017 m/s) is supercritical and gets none; with
