@@ -1,6 +1,7 @@
 """CF checks (those compliance-checker 6.1 reported) on a map and a time-history file, read
-with h5netcdf directly (what any NetCDF reader sees, not xarray's decoding), and the atlas's
-refusal of a map that is not its model's."""
+with h5netcdf directly (what any NetCDF reader sees, not xarray's decoding); the checker's CF
+suite on maps, histories, a cycle branch and an atlas; and the atlas's refusal of a map that is
+not its model's."""
 
 from __future__ import annotations
 
@@ -39,6 +40,17 @@ def more_files(tmp_path_factory):
     return {"multi-start map": out / "ms" / "map.nc", "history with inputs": out / "in" / "history.nc"}
 
 
+@pytest.fixture(scope="module")
+def bifurcation_files(tmp_path_factory):
+    """A limit-cycle branch and a small atlas (seconds each)."""
+    out = tmp_path_factory.mktemp("cf_bif")
+    assert main(["cycles", "--model", "nonlinear5", "--free", "Fz", "--at", "60000", "--set", "V=40",
+                 "--range", "3e4:1.5e5", "--out", str(out / "cyc")]) == 0
+    assert main(["atlas", "--model", "nonlinear5", "--v-range", "20:40", "--fz-range", "5e4:1e5",
+                 "--slices", "2", "--probes", "0", "--workers", "1", "--out", str(out / "at")]) == 0
+    return {"cycles": out / "cyc" / "cycles.nc", "atlas": out / "at" / "atlas.nc"}
+
+
 def _text(value) -> str:
     return value.decode() if isinstance(value, bytes) else str(value)
 
@@ -65,7 +77,8 @@ def test_cf_points(files, kind, coords):
             assert "standard_name" not in t and _text(t["units"]) == "s"
 
 
-@pytest.mark.parametrize("kind", ["map", "history", "multi-start map", "history with inputs"])
+@pytest.mark.parametrize("kind", ["map", "history", "multi-start map", "history with inputs",
+                                  "cycles", "atlas"])
 def test_compliance_checker_finds_nothing(request, kind, tmp_path):
     """The IOOS compliance-checker's CF suite, at the version the files claim: no finding of
     any priority (high: errors such as a ``_FillValue`` on a coordinate or time units without
@@ -77,7 +90,9 @@ def test_compliance_checker_finds_nothing(request, kind, tmp_path):
     runner.CheckSuite.load_all_available_checkers()
     test = "cf:" + CONVENTIONS.removeprefix("CF-")
     report = tmp_path / "report.json"
-    files = request.getfixturevalue("files" if kind in ("map", "history") else "more_files")
+    fixture = ("files" if kind in ("map", "history") else
+               "bifurcation_files" if kind in ("cycles", "atlas") else "more_files")
+    files = request.getfixturevalue(fixture)
     runner.ComplianceChecker.run_checker(str(files[kind]), [test], 0, "strict",
                                          output_filename=str(report), output_format="json")
     result = json.loads(report.read_text())[test]

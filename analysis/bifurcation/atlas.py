@@ -460,20 +460,30 @@ class StabilityAtlas:
         """NetCDF: the region grid, with curves, points, parameters and hash as attributes."""
         import xarray as xr
 
+        import nlgshimmy
+
+        from ..nonlinear.file_attrs import CONVENTIONS, encoding, flat_attrs, history_line, versions
+
         path = Path(path)
+        region = {"long_name": "stability region of the grid point", "labels": json.dumps(REGIONS),
+                  "flag_values": np.arange(len(REGIONS), dtype=np.int64),
+                  "flag_meanings": " ".join(r.replace(" ", "_") for r in REGIONS)}
         ds = xr.Dataset(
-            {"region": (("V", "Fz"), self.regions.astype(np.int64),
-                        {"labels": json.dumps(REGIONS)})},
-            coords={"V": ("V", self.v, {"units": "m/s"}), "Fz": ("Fz", self.fz, {"units": "N"})},
-            attrs={"model": self.model, "model_hash": self.model_hash,
+            {"region": (("V", "Fz"), self.regions.astype(np.int64), region)},
+            coords={"V": ("V", self.v, {"long_name": "forward velocity", "units": "m/s"}),
+                    "Fz": ("Fz", self.fz, {"long_name": "vertical force on the gear", "units": "N"})},
+            attrs={"Conventions": CONVENTIONS, "title": f"stability atlas of {self.model}",
+                   "history": history_line(), "source": f"nlgshimmy {nlgshimmy.__version__}",
+                   "model": self.model, "model_hash": self.model_hash,
                    "hopf_curves": json.dumps(_jsonable(self.hopf_curves)),
                    "fold_curves": json.dumps(_jsonable(self.fold_curves)),
                    "special": json.dumps(_jsonable(self.special)),
                    "notes": json.dumps(self.notes), "timings": json.dumps(self.timings),
                    "references": json.dumps(_jsonable(self.references)),
                    "verification": json.dumps(_jsonable(self.verification)),
-                   **{f"p_{k}": float(v) for k, v in self.params.items()}})
-        ds.to_netcdf(path, engine="h5netcdf")
+                   **{f"p_{k}": float(v) for k, v in self.params.items()},
+                   **flat_attrs("version", versions())})
+        ds.to_netcdf(path, engine="h5netcdf", encoding=encoding(ds))
         return path
 
     @classmethod

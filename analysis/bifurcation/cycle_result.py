@@ -182,31 +182,65 @@ class CycleBranch:
 
     # --- files -------------------------------------------------------------------------
     def to_dataset(self):
+        """xarray Dataset over ``point`` (CF-1.10 as ``map.nc``: ``long_name`` and, where one
+        unit holds, ``units`` on every variable; conventions, title, history and versions)."""
         import xarray as xr
 
+        from ..nonlinear.file_attrs import CONVENTIONS, flat_attrs, history_line, versions
+
         mu = self.multipliers
+        unit = _parameter_unit(self.free)
+        one = {"units": "1"}
+        per_state = "in each state's SI unit (rad, m, rad/s, m/s; see the model's state table)"
         data = {
-            "parameter": ("point", self.parameter, {"long_name": self.free}),
-            "period": ("point", self.period, {"units": "s"}),
-            "amplitude": (("point", "state"), self.amplitudes),
-            "multiplier_real": (("point", "multiplier"), mu.real),
-            "multiplier_imag": (("point", "multiplier"), mu.imag),
-            "n_unstable": ("point", self.n_unstable.astype(np.int64)),
-            "iterations": ("point", self.iterations.astype(np.int64)),
-            "trivial_error": ("point", self.trivial_error),
-            "profile": (("point", "node", "state"), self.profiles),
-            "mesh": (("point", "mesh_point"), self.mesh),
-            "uncertain": ("point", self.uncertain.astype(np.int8)),
-            "mesh_error": ("point", self.mesh_error),
+            "parameter": ("point", self.parameter,
+                          {"long_name": f"continuation parameter {self.free}",
+                           **({"units": unit} if unit else {})}),
+            "period": ("point", self.period, {"long_name": "period of the cycle", "units": "s"}),
+            "amplitude": (("point", "state"), self.amplitudes,
+                          {"long_name": "half peak-to-peak amplitude of each state over the cycle",
+                           "comment": per_state}),
+            "multiplier_real": (("point", "multiplier"), mu.real,
+                                {"long_name": "Floquet multipliers, real part (the trivial one first)",
+                                 **one}),
+            "multiplier_imag": (("point", "multiplier"), mu.imag,
+                                {"long_name": "Floquet multipliers, imaginary part", **one}),
+            "n_unstable": ("point", self.n_unstable.astype(np.int64),
+                           {"long_name": "multipliers certainly outside the unit circle besides "
+                                         "the trivial one"}),
+            "iterations": ("point", self.iterations.astype(np.int64),
+                           {"long_name": "Newton iterations of the corrector"}),
+            "trivial_error": ("point", self.trivial_error,
+                              {"long_name": "distance of the trivial multiplier from 1", **one}),
+            "profile": (("point", "node", "state"), self.profiles,
+                        {"long_name": "states at the collocation nodes along one period",
+                         "comment": per_state}),
+            "mesh": (("point", "mesh_point"), self.mesh,
+                     {"long_name": "collocation mesh in time over one period, as a fraction of it",
+                      **one}),
+            "uncertain": ("point", self.uncertain.astype(np.int8),
+                          {"long_name": "stability label uncertain",
+                           "flag_values": np.array([0, 1], np.int8),
+                           "flag_meanings": "certain uncertain",
+                           "comment": "a multiplier within the accuracy margin above the unit circle"}),
+            "mesh_error": ("point", self.mesh_error,
+                           {"long_name": "largest estimated discretization error, in units of the amplitudes",
+                            **one}),
         }
-        attrs = {"model": self.model, "model_hash": self.model_hash, "free": self.free,
+        attrs = {"Conventions": CONVENTIONS,
+                 "title": f"limit-cycle branch of {self.model} in {self.free}",
+                 "history": history_line(), "source": _source(),
+                 "model": self.model, "model_hash": self.model_hash, "free": self.free,
                  "ncol": self.ncol, "status": self.status, "message": self.message,
                  "start": self.start, "elapsed": self.elapsed,
                  "special": json.dumps([_special_json(s) for s in self.special]),
                  "mesh_tol": self.mesh_tol, "trivial_tol": self.trivial_tol,
                  "check": json.dumps(self.check), "notes": json.dumps(self.notes),
-                 **{f"p_{k}": float(v) for k, v in self.params.items()}}
-        return xr.Dataset(data, coords={"state": self.state_names}, attrs=attrs)
+                 **{f"p_{k}": float(v) for k, v in self.params.items()},
+                 **flat_attrs("version", versions())}
+        # the state names as an auxiliary coordinate: a CF coordinate variable is numeric
+        coords = {"state_name": ("state", self.state_names, {"long_name": "state variable"})}
+        return xr.Dataset(data, coords=coords, attrs=attrs)
 
     def save(self, path: str | Path) -> Path:
         """NetCDF (``.nc``) with the model hash and parameters as attributes."""
@@ -225,7 +259,8 @@ class CycleBranch:
         special = [SpecialPoint(s["kind"], s["index"], s["parameter"], s["period"],
                                 s["amplitudes"], [complex(*m) for m in s["multipliers"]],
                                 s["located"]) for s in json.loads(a["special"])]
-        return cls(a["model"], a["model_hash"], a["free"], [str(s) for s in ds["state"].values],
+        names = ds["state_name"] if "state_name" in ds.variables else ds["state"]  # files before CF
+        return cls(a["model"], a["model_hash"], a["free"], [str(s) for s in names.values],
                    ds["parameter"].values, ds["period"].values, ds["amplitude"].values,
                    ds["multiplier_real"].values + 1j * ds["multiplier_imag"].values,
                    ds["n_unstable"].values, ds["iterations"].values, ds["trivial_error"].values,
@@ -243,6 +278,23 @@ class CycleBranch:
         from ..figures.bifurcation_figures import plot_cycle_branches
 
         return plot_cycle_branches([self], path, states=states, overlay=overlay)
+
+
+def _parameter_unit(name: str) -> str | None:
+    """SI unit of a parameter of any registered family (None if unknown or dimensionless)."""
+    from ...model.parameters import FAMILIES
+
+    for specs in FAMILIES.values():
+        for spec in specs:
+            if spec.name == name:
+                return spec.unit or None
+    return None
+
+
+def _source() -> str:
+    import nlgshimmy
+
+    return f"nlgshimmy {nlgshimmy.__version__}"
 
 
 def _special_json(s: SpecialPoint) -> dict:
