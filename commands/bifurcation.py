@@ -62,7 +62,7 @@ def _cmd_hopf(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     res = hopf_analysis(model, values, kw["along"], kw["locate"], kw["p"], kw.get("locate_range"),
                         curves=not args.points_only, n_bracket=kw["n_bracket"], rtol=kw["rtol"],
-                        neutral_tol=kw["neutral_tol"], settings=settings, progress=sys.stderr.isatty())
+                        neutral_tol=kw["neutral_tol"], settings=settings, progress=_progress_wanted(args))
     dt = time.perf_counter() - t0
     out = Path(args.out)
     path = res.save(out)
@@ -89,6 +89,7 @@ def register(sub) -> None:
                    help="continuation steps per curve direction (default 400)")
     p.add_argument("--h-max", type=float, default=0.02,
                    help="largest continuation step as a fraction of the window (default 0.02)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (shown on a terminal)")
     p.set_defaults(func=_cmd_hopf)
     register_cycles(sub)
 
@@ -132,7 +133,7 @@ def _cmd_cycles(args: argparse.Namespace) -> int:
     try:
         br = cycle_branch(model, p, args.free, start=args.start, lower=lo, upper=hi,
                           direction=1.0 if args.direction == "up" else -1.0, settings=settings,
-                          progress=f"cycles in {args.free}" if sys.stderr.isatty() else False)
+                          progress=f"cycles in {args.free}" if _progress_wanted(args) else False)
     except CycleError as exc:
         print(f"nlgshimmy cycles: error: {exc}", file=sys.stderr)
         return 1
@@ -214,6 +215,11 @@ def check_map_matches(smap, model, p, path: str) -> None:
                          f"{'; ...' if len(differ) > 4 else ''}): give the atlas the map's --params/--set")
 
 
+def _progress_wanted(args: argparse.Namespace) -> bool:
+    """A progress bar on a terminal, unless --no-progress."""
+    return sys.stderr.isatty() and not args.no_progress
+
+
 def _cmd_atlas(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -259,7 +265,7 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     atlas = stability_atlas(model, p, v_range, fz_range, n_slices=args.slices,
                             workers=args.workers, shimmy_map=smap, references=refs,
-                            progress=sys.stderr.isatty(), hopf_scan=args.hopf_scan,
+                            progress=_progress_wanted(args), hopf_scan=args.hopf_scan,
                             probes=args.probes, verify=args.verify)
     dt = time.perf_counter() - t0
     atlas.save(out / "atlas.nc")
@@ -324,6 +330,7 @@ def register_cycles(sub) -> None:
                    help="simulated time of each --check run [s] (default 60)")
     add_param_args(p)
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (shown on a terminal)")
     p.set_defaults(func=_cmd_cycles)
     p = add_parser(sub, "atlas", help="stability atlas of a (V, Fz) window: Hopf and fold curves, regions")
     p.add_argument("--model", required=True, help="model name (see `nlgshimmy models`)")
@@ -349,4 +356,5 @@ def register_cycles(sub) -> None:
     add_memory_arg(p, "an atlas")
     add_param_args(p)
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (shown on a terminal)")
     p.set_defaults(func=_cmd_atlas)

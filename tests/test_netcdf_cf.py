@@ -47,7 +47,8 @@ def bifurcation_files(tmp_path_factory):
     assert main(["cycles", "--model", "nonlinear5", "--free", "Fz", "--at", "60000", "--set", "V=40",
                  "--range", "3e4:1.5e5", "--out", str(out / "cyc")]) == 0
     assert main(["atlas", "--model", "nonlinear5", "--v-range", "20:40", "--fz-range", "5e4:1e5",
-                 "--slices", "2", "--probes", "0", "--workers", "1", "--out", str(out / "at")]) == 0
+                 "--slices", "2", "--probes", "0", "--workers", "1", "--no-progress",
+                 "--out", str(out / "at")]) == 0
     return {"cycles": out / "cyc" / "cycles.nc", "atlas": out / "at" / "atlas.nc"}
 
 
