@@ -464,7 +464,9 @@ typedef struct {
   double t, T, hmax, h, hctrl, errn, log_facold, h_explicit, jac_t, h_keep;  /* log_facold: ln max(err, 1e-4) */
   int st, use_layers, stiff, jac_ok, last_rejected, limited, clipped, bad, q_changed;
   long iasti, nonsti, slow_stiff, quiet_until, knot_next;
-  int stiff_paid, backoff;     /* this stiff stretch reached STIFF_GAIN; stretches in a row that did not */
+  int stiff_paid, backoff;
+  int vec_tail;                /* the vector step computed dc's fifth row and stiff_num, stiff_den */
+  double stiff_num, stiff_den;     /* this stiff stretch reached STIFF_GAIN; stretches in a row that did not */
 } lane_t;
 
 static const double HMIN_REL = 1e-14;
@@ -596,6 +598,7 @@ static int lane_head(lane_t *L) {
     L->st = near_limits(r, L->y) ? ST_DIVERGED : ST_FAILED; r->reason = R_STEP_UNDERFLOW; lane_close(L); return 0;
   }
   L->bad = 0;
+  L->vec_tail = 0;
   return 1;
 }
 
@@ -642,8 +645,9 @@ typedef struct {
   int n, nq;                       /* nl = NLG_LANES columns */
   double *q;                       /* [nq nl] the parameter terms */
   double *y, *k[8], *x, *ys, *y1;  /* [n nl] each (k[1..7]); x: the input of stages 2-5 */
-  double *atol;                    /* [n nl] */
+  double *atol, *d5;               /* [n nl]; d5: the dense output's fifth coefficient row */
   double h[NLG_MAX_LANES], rtol[NLG_MAX_LANES], ss[NLG_MAX_LANES];
+  double num[NLG_MAX_LANES], den[NLG_MAX_LANES];  /* the stiffness test's sums */
   int bad[NLG_MAX_LANES];
 } vec_t;
 
@@ -653,11 +657,12 @@ static int vec_init(vec_t *v, int n, int nq) {
   memset(v, 0, sizeof *v);
   v->n = n; v->nq = nq;
   size_t sz = (size_t)n * (size_t)nl;
-  double *mem = (double *)calloc(sz * 12 + (size_t)(nq > 0 ? nq : 1) * (size_t)nl, sizeof(double));
+  double *mem = (double *)calloc(sz * 13 + (size_t)(nq > 0 ? nq : 1) * (size_t)nl, sizeof(double));
   if (!mem) return 0;
   v->y = mem; mem += sz;
   for (j = 1; j <= 7; j++) { v->k[j] = mem; mem += sz; }
   v->x = mem; mem += sz; v->ys = mem; mem += sz; v->y1 = mem; mem += sz; v->atol = mem; mem += sz;
+  v->d5 = mem; mem += sz;
   v->q = mem;
   return 1;
 }
@@ -757,13 +762,29 @@ static void dp_stages_vec(lane_t *lanes, const int *idx, int m, vec_t *v) {
     }
   }
   NLG_SIMD for (l = 0; l < nl; l++) v->ss[l] = sqrt(v->ss[l] / n);  /* the error norms, in one vector op */
+  /* what lane_tail would compute from k3..k6 and ys, here in vector ops (the same expressions
+     in the same order, so the same bits): the dense output's fifth row and the stiffness
+     test's sums; then only y1, k7 and these go back to the lanes */
+  const double *YS = v->ys;
+  for (l = 0; l < nl; l++) v->num[l] = v->den[l] = 0;
+  for (i = 0; i < n; i++) {
+    const int o = i * nl;
+    NLG_SIMD for (l = 0; l < nl; l++) {
+      v->d5[o + l] = h[l] * (D1 * K1[o + l] + D3 * K3[o + l] + D4 * K4[o + l] + D5 * K5[o + l] + D6 * K6[o + l]
+                             + D7 * K7[o + l]);
+      double a = K7[o + l] - K6[o + l], b = Y1[o + l] - YS[o + l];
+      v->num[l] += a * a;
+      v->den[l] += b * b;
+    }
+  }
   for (e = 0; e < m; e++) {  /* back to the lane: what lane_tail reads */
     lane_t *L = &lanes[idx[e]];
-    int c = idx[e], j;
-    double sn = v->ss[c];
+    int c = idx[e];
+    double sn = v->ss[c], *d5 = L->dc + 4 * (size_t)n;
     L->errn = L->bad ? INFINITY : isfinite(sn) ? sn : INFINITY;
-    for (i = 0; i < n; i++) { L->y1[i] = Y1[i * nl + c]; L->ys[i] = v->ys[i * nl + c]; }
-    for (j = 3; j <= 7; j++) for (i = 0; i < n; i++) L->k[j][i] = v->k[j][i * nl + c];
+    for (i = 0; i < n; i++) { L->y1[i] = Y1[i * nl + c]; L->k[7][i] = K7[i * nl + c]; d5[i] = v->d5[i * nl + c]; }
+    L->stiff_num = v->num[c]; L->stiff_den = v->den[c];
+    L->vec_tail = 1;
   }
 }
 
@@ -858,7 +879,7 @@ static int lane_tail(lane_t *L) {
     dc[i] = y[i]; dc[nd + i] = ydiff; dc[2 * nd + i] = bspl; dc[3 * nd + i] = -h * k[7][i] + ydiff - bspl;
   }
   if (stiff) memset(dc + 4 * nd, 0, sizeof(double) * nd);
-  else  /* a loop of its own, without the branch */
+  else if (!L->vec_tail)  /* (else the vector step wrote it) */
     NLG_SIMD for (i = 0; i < n; i++)
       dc[4 * nd + i] = h * (D1 * k[1][i] + D3 * k[3][i] + D4 * k[4][i] + D5 * k[5][i] + D6 * k[6][i] + D7 * k[7][i]);
   if (L->use_layers) {
@@ -895,10 +916,13 @@ static int lane_tail(lane_t *L) {
   if (st == ST_OK) record_extrema(r, d);
   /* stiffness test on the explicit step (Hairer): h |lambda| from k7 - k6 over y1 - ys */
   if (!stiff && r->stiff_mode == 1) {
-    double num = 0, den = 0;
-    for (i = 0; i < n; i++) {
-      double a = k[7][i] - k[6][i], b = y1[i] - ys[i];
-      num += a * a; den += b * b;
+    double num = L->stiff_num, den = L->stiff_den;
+    if (!L->vec_tail) {
+      num = den = 0;
+      for (i = 0; i < n; i++) {
+        double a = k[7][i] - k[6][i], b = y1[i] - ys[i];
+        num += a * a; den += b * b;
+      }
     }
     if (den > 0 && r->steps >= L->quiet_until) {
       double hl2 = h * sqrt(num / den);
