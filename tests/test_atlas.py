@@ -119,9 +119,11 @@ def test_klambda3_atlas_of_the_window_and_its_verification(compiled):
     At (100 m/s, 73.3 kN), the window's edge, every start settles on a torsional cycle of
     psi 0.486 rad; the branch from the probe at 76.25 m/s holds it up to the edge, where
     its last point lies at 99.99999999999999 m/s: the atlas called the point `no stable
-    state found` until a branch point covered the velocities within rounding of it. (The
-    run also disagrees at 200 kN, V ~ 30 m/s: a torsional cycle of psi 1.37 rad whose
-    branch from the probe at 28.75 m/s is cut as a jump at 29.29 m/s; not asserted.)"""
+    state found` until a branch point covered the velocities within rounding of it.
+
+    At (29.82 m/s, 200 kN) every start settles on a torsional cycle of psi 1.40 rad, where
+    the atlas said `no stable state found` while the branch step across the branch point
+    of cycles below it counted as not stable; the step is now bisected."""
     from nlgshimmy.analysis.bifurcation.settled_runs import check_point
     from nlgshimmy.model.parameters import load_parameter_set
 
@@ -139,6 +141,9 @@ def test_klambda3_atlas_of_the_window_and_its_verification(compiled):
     assert atlas.verification["by_region"]["bistable"] == [2, 1]
     assert atlas.labels()[-1, 1] == "torsional shimmy"
     assert check_point(m, atlas, len(atlas.v) - 1, 1)[0] == "torsional shimmy"
+    k = int(np.argmin(abs(atlas.v - 29.82)))
+    assert atlas.labels()[k, 3] == "torsional shimmy"
+    assert check_point(m, atlas, k, 3)[0] == "torsional shimmy"
     out = [d for d in atlas.verification["disagree"] if d["label"] == "bistable"]
     assert len(out) == 1 and out[0]["observed"] == "stable"
     assert out[0]["V"] == pytest.approx(7.864, abs=0.01)

@@ -225,3 +225,27 @@ def test_hopf_pair_of_the_airframe_loaded_gear_is_the_shimmy_pair(compiled):
         hopf = nearest_hopf(m, m.param_vector(V=50.0, Fz=fz), "Fz")
         assert hopf.mode == "lateral"
         assert hopf.value("Fz") == pytest.approx(85200.86, rel=1e-5)
+
+
+def test_a_stability_change_without_a_special_point_is_located_within_the_step(compiled):
+    """k_lambda = 3 at 200 kN: the large torsional cycle, stable at 29.82 m/s (time
+    integration settles on psi 1.4025 rad there, and on 1.4066 rad at 29.5 m/s), loses
+    stability towards lower V at a branch point of cycles (a real multiplier through +1,
+    no fold; near it the multipliers cannot tell) that one step passes (29.82 -> 27.02 m/s).
+    The step is bisected and the branch holds the last certainly stable cycle found, at
+    29.47 m/s: without it the whole step counted as not stable."""
+    from nlgshimmy.analysis.bifurcation.settled_runs import LIMITS
+    from nlgshimmy.model.parameters import load_parameter_set
+
+    m = compiled("nonlinear5")
+    p = m.param_vector(load_parameter_set("seed-table1-klambda3"))
+    p[m.param_names.index("Fz")], p[m.param_names.index("V")] = 2e5, 29.82
+    pr = CycleProblem(m, p, "V", CycleSettings(ntst=30, h0=0.1, h_max=0.4, max_steps=1))
+    u0, _ = start_from_simulation(pr, t_end=60.0, psi0=0.95, limits=LIMITS)
+    assert pr.amplitudes(u0)[m.state_names.index("psi")] == pytest.approx(1.4025, abs=2e-3)
+    br = continue_cycles(pr, u0, -1.0, 0.5, 100.0)
+    V, st = br.parameter, br.n_unstable == 0
+    assert len(br) == 3 and list(st) == [True, True, False]
+    assert V[0] - V[1] >= (V[0] - V[2]) / 16 and V[1] > V[2]
+    psi = br.amplitudes[:, m.state_names.index("psi")]
+    assert psi[1] == pytest.approx(1.4068, abs=2e-3)  # time integration at 29.5 m/s: 1.4066

@@ -43,6 +43,9 @@ REMESH = "the mesh error estimate exceeds mesh_tol: new mesh"
 #: a cycle corrected from a run whose size (psi/delta amplitude) is below this fraction of
 #: the run's has collapsed onto the equilibrium (:func:`start_from_simulation`)
 COLLAPSE_RATIO = 1e-3
+#: bisections of a step whose ends differ in stability with no special point between
+#: (:func:`_insert_stability_changes`)
+STABILITY_BISECTIONS = 4
 
 
 class CycleError(RuntimeError):
@@ -512,8 +515,10 @@ def continue_cycles(problem: CycleProblem, u0: np.ndarray, direction: float | np
     if jump is not None:
         m, message = jump
         status = "jumped"
-    pts, syss, mus, iters = pts[:m], syss[:m], np.array(mus[:m]), iters[:m]
+    pts, syss, mus, iters = pts[:m], syss[:m], list(mus[:m]), iters[:m]
     located = [sp for sp in located if sp.index < m - 1]
+    _insert_stability_changes(problem, pts, syss, mus, iters, located)
+    mus = np.array(mus)
     special: list[SpecialPoint] = []
     if hopf_value is not None:
         special.append(SpecialPoint("hopf", 0, float(hopf_value), float(pts[0][-2]),
@@ -547,6 +552,49 @@ def continue_cycles(problem: CycleProblem, u0: np.ndarray, direction: float | np
         uncertain=np.array([c for _, c in stab], dtype=bool), mesh_error=np.array(errs),
         mesh_tol=problem.settings.mesh_tol, trivial_tol=problem.settings.trivial_tol,
         notes=notes)
+
+
+def _insert_stability_changes(problem: CycleProblem, pts: list, syss: list, mus: list,
+                              iters: list, located: list[SpecialPoint]) -> None:
+    """Where a step's two cycles differ in stability (a multiplier certainly outside the
+    unit circle at one end only, neither end uncertain) and no LPC, PD or NS is located
+    between them (e.g. a real multiplier through +1 at a branch point of cycles), bisect
+    the step
+    (:data:`STABILITY_BISECTIONS` times, cycles corrected at fixed parameter) and insert the
+    last cycle of the first end's stability: the branch then holds its stable cycles to
+    within 1/2^k of the step. Lists are changed in place, ``located`` indices shifted."""
+    tol = problem.settings.multiplier_tol
+    explained = {sp.index for sp in located if sp.kind in ("LPC", "PD", "NS")}
+    for i in range(len(pts) - 2, -1, -1):  # from the end: inserting keeps earlier indices
+        (n_a, unc_a), (n_b, unc_b) = _stability(mus[i], tol), _stability(mus[i + 1], tol)
+        st_a = n_a == 0
+        if (unc_a or unc_b or st_a == (n_b == 0) or i in explained
+                or syss[i] is not syss[i + 1]):
+            continue
+        problem.use_system(syss[i])
+        lo, hi, keep = 0.0, 1.0, None
+        for _ in range(STABILITY_BISECTIONS):
+            t = 0.5 * (lo + hi)
+            problem.set_reference(pts[i] if keep is None else keep[0])
+            res = solve_cycle(problem, (1 - t) * pts[i] + t * pts[i + 1])
+            if not res.converged:
+                break
+            problem.set_reference(res.u)
+            mu = problem.multipliers(res.u)
+            n, uncertain = _stability(mu, tol)
+            if not uncertain and (n == 0) == st_a:
+                lo, keep = t, (res.u, mu, res.iterations)
+            else:  # the other stability, or one the multipliers cannot tell: not kept
+                hi = t
+        if keep is None:
+            continue
+        pts.insert(i + 1, keep[0])
+        syss.insert(i + 1, syss[i])
+        mus.insert(i + 1, keep[1])
+        iters.insert(i + 1, keep[2])
+        for sp in located:
+            if sp.index > i:
+                sp.index += 1
 
 
 def _flat(pieces: list) -> tuple[list, list, list, list]:
