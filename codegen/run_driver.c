@@ -464,9 +464,9 @@ typedef struct {
   double t, T, hmax, h, hctrl, errn, log_facold, h_explicit, jac_t, h_keep;  /* log_facold: ln max(err, 1e-4) */
   int st, use_layers, stiff, jac_ok, last_rejected, limited, clipped, bad, q_changed;
   long iasti, nonsti, slow_stiff, quiet_until, knot_next;
-  int stiff_paid, backoff;
+  int stiff_paid, backoff;     /* this stiff stretch reached STIFF_GAIN; stretches in a row that did not */
   int vec_tail;                /* the vector step computed dc's fifth row and stiff_num, stiff_den */
-  double stiff_num, stiff_den;     /* this stiff stretch reached STIFF_GAIN; stretches in a row that did not */
+  double stiff_num, stiff_den; /* the stiffness test's sums over the states */
 } lane_t;
 
 static const double HMIN_REL = 1e-14;
