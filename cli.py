@@ -121,6 +121,11 @@ def add_memory_arg(parser: argparse.ArgumentParser, what: str) -> None:
                              f"{DEFAULT_MAX_MEMORY_MB:g})")
 
 
+def add_progress_arg(parser: argparse.ArgumentParser) -> None:
+    """``--no-progress``: no progress bar (a command draws one on a terminal only)."""
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar (shown on a terminal)")
+
+
 def check_workers(workers: int, option: str = "--workers") -> None:
     """UsageError below 1; a note on stderr when ``workers`` exceeds the machine's cores."""
     import os

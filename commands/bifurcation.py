@@ -44,7 +44,15 @@ import time
 from pathlib import Path
 
 from ..analysis.bifurcation.atlas import HOPF_SCAN, PROBES
-from ..cli import UsageError, add_memory_arg, add_param_args, add_parser, check_workers, params_from_args
+from ..cli import (
+    UsageError,
+    add_memory_arg,
+    add_param_args,
+    add_parser,
+    add_progress_arg,
+    check_workers,
+    params_from_args,
+)
 from .linear import _add_sweep_args, _sweep, parse_interval
 
 
@@ -89,7 +97,7 @@ def register(sub) -> None:
                    help="continuation steps per curve direction (default 400)")
     p.add_argument("--h-max", type=float, default=0.02,
                    help="largest continuation step as a fraction of the window (default 0.02)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar (shown on a terminal)")
+    add_progress_arg(p)
     p.set_defaults(func=_cmd_hopf)
     register_cycles(sub)
 
@@ -330,7 +338,7 @@ def register_cycles(sub) -> None:
                    help="simulated time of each --check run [s] (default 60)")
     add_param_args(p)
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar (shown on a terminal)")
+    add_progress_arg(p)
     p.set_defaults(func=_cmd_cycles)
     p = add_parser(sub, "atlas", help="stability atlas of a (V, Fz) window: Hopf and fold curves, regions")
     p.add_argument("--model", required=True, help="model name (see `nlgshimmy models`)")
@@ -356,5 +364,5 @@ def register_cycles(sub) -> None:
     add_memory_arg(p, "an atlas")
     add_param_args(p)
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar (shown on a terminal)")
+    add_progress_arg(p)
     p.set_defaults(func=_cmd_atlas)

@@ -460,9 +460,7 @@ class StabilityAtlas:
         """NetCDF: the region grid, with curves, points, parameters and hash as attributes."""
         import xarray as xr
 
-        import nlgshimmy
-
-        from ..nonlinear.file_attrs import CONVENTIONS, encoding, flat_attrs, history_line, versions
+        from ..nonlinear.file_attrs import cf_globals, encoding
 
         path = Path(path)
         region = {"long_name": "stability region of the grid point", "labels": json.dumps(REGIONS),
@@ -472,8 +470,7 @@ class StabilityAtlas:
             {"region": (("V", "Fz"), self.regions.astype(np.int64), region)},
             coords={"V": ("V", self.v, {"long_name": "forward velocity", "units": "m/s"}),
                     "Fz": ("Fz", self.fz, {"long_name": "vertical force on the gear", "units": "N"})},
-            attrs={"Conventions": CONVENTIONS, "title": f"stability atlas of {self.model}",
-                   "history": history_line(), "source": f"nlgshimmy {nlgshimmy.__version__}",
+            attrs={**cf_globals(f"stability atlas of {self.model}"),
                    "model": self.model, "model_hash": self.model_hash,
                    "hopf_curves": json.dumps(_jsonable(self.hopf_curves)),
                    "fold_curves": json.dumps(_jsonable(self.fold_curves)),
@@ -481,8 +478,7 @@ class StabilityAtlas:
                    "notes": json.dumps(self.notes), "timings": json.dumps(self.timings),
                    "references": json.dumps(_jsonable(self.references)),
                    "verification": json.dumps(_jsonable(self.verification)),
-                   **{f"p_{k}": float(v) for k, v in self.params.items()},
-                   **flat_attrs("version", versions())})
+                   **{f"p_{k}": float(v) for k, v in self.params.items()}})
         ds.to_netcdf(path, engine="h5netcdf", encoding=encoding(ds))
         return path
 

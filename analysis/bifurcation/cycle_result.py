@@ -186,10 +186,11 @@ class CycleBranch:
         unit holds, ``units`` on every variable; conventions, title, history and versions)."""
         import xarray as xr
 
-        from ..nonlinear.file_attrs import CONVENTIONS, flat_attrs, history_line, versions
+        from ..figures.axes import param_unit
+        from ..nonlinear.file_attrs import cf_globals
 
         mu = self.multipliers
-        unit = _parameter_unit(self.free)
+        unit = param_unit(self.free)
         one = {"units": "1"}
         per_state = "in each state's SI unit (rad, m, rad/s, m/s; see the model's state table)"
         data = {
@@ -227,17 +228,14 @@ class CycleBranch:
                            {"long_name": "largest estimated discretization error, in units of the amplitudes",
                             **one}),
         }
-        attrs = {"Conventions": CONVENTIONS,
-                 "title": f"limit-cycle branch of {self.model} in {self.free}",
-                 "history": history_line(), "source": _source(),
+        attrs = {**cf_globals(f"limit-cycle branch of {self.model} in {self.free}"),
                  "model": self.model, "model_hash": self.model_hash, "free": self.free,
                  "ncol": self.ncol, "status": self.status, "message": self.message,
                  "start": self.start, "elapsed": self.elapsed,
                  "special": json.dumps([_special_json(s) for s in self.special]),
                  "mesh_tol": self.mesh_tol, "trivial_tol": self.trivial_tol,
                  "check": json.dumps(self.check), "notes": json.dumps(self.notes),
-                 **{f"p_{k}": float(v) for k, v in self.params.items()},
-                 **flat_attrs("version", versions())}
+                 **{f"p_{k}": float(v) for k, v in self.params.items()}}
         # the state names as an auxiliary coordinate: a CF coordinate variable is numeric
         coords = {"state_name": ("state", self.state_names, {"long_name": "state variable"})}
         return xr.Dataset(data, coords=coords, attrs=attrs)
@@ -278,23 +276,6 @@ class CycleBranch:
         from ..figures.bifurcation_figures import plot_cycle_branches
 
         return plot_cycle_branches([self], path, states=states, overlay=overlay)
-
-
-def _parameter_unit(name: str) -> str | None:
-    """SI unit of a parameter of any registered family (None if unknown or dimensionless)."""
-    from ...model.parameters import FAMILIES
-
-    for specs in FAMILIES.values():
-        for spec in specs:
-            if spec.name == name:
-                return spec.unit or None
-    return None
-
-
-def _source() -> str:
-    import nlgshimmy
-
-    return f"nlgshimmy {nlgshimmy.__version__}"
 
 
 def _special_json(s: SpecialPoint) -> dict:

@@ -23,8 +23,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..nonlinear.attractors import PointAttractors, Start, group_attractors
-from ..nonlinear.metrics import MetricOptions
+from ..nonlinear.attractors import PointAttractors, Start, group_runs
 from ..nonlinear.simulate import SimulationOptions, StateLimits, simulate, simulate_many
 
 #: small and large disturbances (psi0, delta0 [rad] on the static equilibrium); 0.95 rad is
@@ -103,7 +102,7 @@ def attractors_at(model, points, starts=STARTS, sim: SimulationOptions = SIM,
     opts = [s.options(replace(sim, t_end=first) if short else sim) for s in starts]
     runs = simulate_many(model, np.repeat(points, len(starts), axis=0), opts * len(points))
     n = len(starts)
-    out = [_outcomes(model, _grouped(starts, runs[k * n:(k + 1) * n]))
+    out = [_outcomes(model, group_runs(starts, runs[k * n:(k + 1) * n], keep_results=True))
            for k in range(len(points))]
     if not short:
         return out
@@ -112,22 +111,12 @@ def attractors_at(model, points, starts=STARTS, sim: SimulationOptions = SIM,
         for k, o in enumerate(outs):
             if o.kind == UNSETTLED:  # the rest of the run, from its end state
                 r = simulate(model, p, rest, x0=o.x_end)
-                outs[k] = _outcomes(model, _grouped((Start(*o.start),), [r]))[0]
+                outs[k] = _outcomes(model, group_runs((Start(*o.start),), [r], keep_results=True))[0]
     return out
 
 
-def _grouped(starts, runs) -> PointAttractors:
-    """The runs of ``starts`` at one point grouped into attractors (kept results)."""
-    met = MetricOptions()
-    ms = [r.metrics(met) for r in runs]
-    of, atts = group_attractors([m.classification for m in ms], [m.psi_amp for m in ms],
-                                [m.delta_amp for m in ms], [m.frequency for m in ms], None,
-                                met.stable_amplitude, [m.growth_rate for m in ms])
-    return PointAttractors(tuple(starts), tuple(ms), tuple(atts), tuple(of), tuple(runs))
-
-
 def _outcomes(model, pa: PointAttractors) -> list[Outcome]:
-    """The :class:`Outcome` of every run of a :func:`_grouped` result."""
+    """The :class:`Outcome` of every run of a ``group_runs`` result (kept results)."""
     outs = []
     for s, m, r, k in zip(pa.starts, pa.metrics, pa.results, pa.attractor_of, strict=True):
         start = (s.psi0, s.delta0)

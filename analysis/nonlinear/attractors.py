@@ -270,18 +270,25 @@ def run_starts(model, p, starts: Sequence[Start], sim: SimulationOptions | None 
     psi0 and delta0) and group the outcomes into distinct attractors (:func:`group_attractors`).
     ``keep_results``: also keep every run's SimulationResult (e.g. to plot both responses)."""
     sim = sim or SimulationOptions()
-    met = met or MetricOptions()
     if not starts:
         raise StartsError("run_starts: no start given")
     runs = simulate_many(model, np.tile(np.asarray(p, dtype=float), (len(starts), 1)),
                          [s.options(sim) for s in starts])  # the starts in SIMD lanes
+    return group_runs(starts, runs, met, tol, keep_results)
+
+
+def group_runs(starts: Sequence[Start], runs: Sequence, met: MetricOptions | None = None,
+               tol: AttractorTolerance | None = None, keep_results: bool = False) -> PointAttractors:
+    """The runs of ``starts`` at one point (SimulationResults, in the starts' order) measured
+    and grouped into distinct attractors (:func:`group_attractors`); ``keep_results``: the
+    runs kept too."""
+    met = met or MetricOptions()
     metrics = [r.metrics(met) for r in runs]
-    results = runs if keep_results else []
     of, attractors = group_attractors([m.classification for m in metrics], [m.psi_amp for m in metrics],
                                       [m.delta_amp for m in metrics], [m.frequency for m in metrics], tol,
                                       met.stable_amplitude, [m.growth_rate for m in metrics])
     return PointAttractors(tuple(starts), tuple(metrics), tuple(attractors), tuple(of),
-                           tuple(results) if keep_results else None)
+                           tuple(runs) if keep_results else None)
 
 
 def attractor_arrays(classes: np.ndarray, psi_amp: np.ndarray, delta_amp: np.ndarray,

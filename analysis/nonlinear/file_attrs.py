@@ -126,19 +126,23 @@ def encoding(dataset) -> dict:
     return {name: {"_FillValue": None} for name in dataset.coords}
 
 
-def common_attrs(model: str, model_hash: str, family: str, params: Mapping[str, float], sim: Mapping,
-                 title: str) -> dict:
-    """Global attributes of every file: conventions, title, model and hash, flat parameters,
-    simulation options and versions."""
+def cf_globals(title: str) -> dict:
+    """The CF global attributes every file carries: Conventions, title, source, history and
+    the versions (``version_<package>``)."""
     import nlgshimmy
 
-    attrs = {"Conventions": CONVENTIONS, "title": title, "source": f"nlgshimmy {nlgshimmy.__version__}",
-             "model": model, "model_hash": model_hash, "family": family}
-    attrs["history"] = history_line()
+    return {"Conventions": CONVENTIONS, "title": title, "source": f"nlgshimmy {nlgshimmy.__version__}",
+            "history": history_line(), **flat_attrs("version", versions())}
+
+
+def common_attrs(model: str, model_hash: str, family: str, params: Mapping[str, float], sim: Mapping,
+                 title: str) -> dict:
+    """Global attributes of a simulation's file: :func:`cf_globals`, model and hash, flat
+    parameters and simulation options."""
+    attrs = {**cf_globals(title), "model": model, "model_hash": model_hash, "family": family}
     attrs.update({f"p_{k}": float(v) for k, v in params.items()})
     if sim.get("integrator") == "generated":  # CVODES's method is not used: say what ran
         ran = GENERATED_METHODS.get(sim.get("stiffness"), sim.get("stiffness"))
         sim = {**sim, "method": f"generated: {ran}"}
     attrs.update(flat_attrs("sim", sim))
-    attrs.update(flat_attrs("version", versions()))
     return attrs

@@ -13,6 +13,7 @@ when it is killed with SIGKILL.
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import signal
 import sys
@@ -163,8 +164,6 @@ class DaskBackend:
 
     def __init__(self, address: str | None = None, workers: int = 2, timeout: float = 10.0):
         Client = _quiet_client_class()
-        import logging
-
         tornado_log = logging.getLogger("tornado.application")
         if not any(isinstance(f, _InterruptedSyncFilter) for f in tornado_log.filters):
             tornado_log.addFilter(_InterruptedSyncFilter())
@@ -251,8 +250,6 @@ class DaskBackend:
         # removal ("lost already computed tasks") and, when the client's comm closed first, a
         # CRITICAL record with a CommClosedError traceback; none of it is news to the user,
         # who was told where the finished points are. The level is restored afterwards.
-        import logging
-
         log = logging.getLogger("distributed")
         level = log.level
         log.setLevel(logging.CRITICAL + 1)
@@ -279,8 +276,6 @@ def _quiet_worker_logs() -> None:
     """In a local cluster's worker stopped by an interrupt: no log lines below CRITICAL (the
     cancelled tasks' CancelledError warnings and the heartbeat errors of a worker that outlives
     its scheduler by a moment while its running task ends)."""
-    import logging
-
     logging.getLogger("distributed").setLevel(logging.CRITICAL)
 
 
