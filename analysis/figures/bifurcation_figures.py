@@ -148,13 +148,15 @@ def plot_atlas(atlas, path: str | Path | None = None, title: str = ""):
                        linewidths=1.4)
         ax.plot([], [], color="0.15", lw=1.4, label="time-integration map: no-shimmy edge")
     checked = np.array(atlas.verification.get("points", []), dtype=float).reshape(-1, 3)
-    for ok, mk, col, lab in ((1.0, "o", "tab:green", "verified: runs agree"),
+    # colours apart from the regions' fills (a green or orange marker vanished on the green
+    # and orange regions); unclipped: sampled points lie on the window's edges too
+    for ok, mk, col, lab in ((1.0, "o", "k", "verified: runs agree"),
                              (0.0, "x", "crimson", "verified: runs disagree"),
-                             (0.5, "d", "tab:orange", "verified: inconclusive (runs not settled)")):
+                             (0.5, "d", "tab:blue", "verified: inconclusive (runs not settled)")):
         sel = checked[checked[:, 2] == ok]
         if sel.size:
-            ax.plot(sel[:, 0], sel[:, 1], mk, color=col, ms=5, mfc="none", ls="none", label=lab,
-                    zorder=7)
+            ax.plot(sel[:, 0], sel[:, 1], mk, color=col, ms=6, mew=1.4, mfc="none", ls="none", label=lab,
+                    zorder=7, clip_on=False)
     styles = ("--", (0, (5, 1, 1, 1)))
     for k, (label, (V, F)) in enumerate(atlas.references.items()):
         ax.plot(V, F, color="k", lw=1.3, ls=styles[k % 2], label=label)
