@@ -108,6 +108,11 @@ def _positive_int(value: int, option: str, low: int = 1) -> int:
     return value
 
 
+#: --check: a stable cycle's runs settle if its slowest other Floquet multiplier leaves at most
+#: this fraction of a disturbance after the run (|mu|^(t_end / T))
+SETTLE_RESIDUAL = 0.01
+
+
 def _cmd_cycles(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -152,8 +157,11 @@ def _cmd_cycles(args: argparse.Namespace) -> int:
     dt = time.perf_counter() - t0
     overlay = None
     if args.check:
-        # cycles that a run settles onto within --check-t-end: every other multiplier |mu| <= 0.95
-        settle = np.max(np.abs(br.multipliers[:, 1:]), axis=1) <= 0.95
+        # cycles that a run settles onto within --check-t-end: the slowest other multiplier's
+        # residual after the run's periods, |mu|^(t_end / T), at most SETTLE_RESIDUAL (a fixed
+        # bound on |mu| left out the gear's lightly damped cycles, |mu| 0.986-0.995 per period)
+        periods = args.check_t_end / br.period
+        settle = np.max(np.abs(br.multipliers[:, 1:]), axis=1) ** periods <= SETTLE_RESIDUAL
         stable = np.flatnonzero(br.stable & settle)
         if stable.size:
             pick = stable[np.linspace(0, stable.size - 1, min(args.check, stable.size)).astype(int)]
@@ -161,7 +169,10 @@ def _cmd_cycles(args: argparse.Namespace) -> int:
             for i in pick:
                 q = p.copy()
                 q[model.param_names.index(args.free)] = br.parameter[i]
-                run = simulate(model, q, SimulationOptions(t_end=args.check_t_end, window=2.0))
+                # from a point of the cycle: where the equilibrium is stable too (a bistable
+                # band) a run from the paper's small start settles on the equilibrium instead
+                run = simulate(model, q, SimulationOptions(t_end=args.check_t_end, window=2.0),
+                               x0=br.profiles[i, 0])
                 if run.status != "ok":
                     continue
                 x = run.x[:, run.window_mask()]
@@ -174,7 +185,12 @@ def _cmd_cycles(args: argparse.Namespace) -> int:
     br.plot(out / "cycles.png", overlay=overlay)
     print(br.summary())
     print(f"{len(br)} cycles in {dt:.2f} s; wrote {out}/cycles.nc, cycles.png")
-    if overlay is not None and len(overlay[0]):
+    if args.check and (overlay is None or not len(overlay[0])):
+        print(f"nlgshimmy cycles: --check {args.check}: no time integration overlaid: no stable cycle of "
+              f"the branch settles within {args.check_t_end:g} s (its other Floquet multipliers "
+              f"decay by less than {SETTLE_RESIDUAL:g} over the run), or none of those runs ended ok",
+              file=sys.stderr)
+    elif overlay is not None:
         k = model.state_index("psi")
         rel = [abs(br.amplitudes[np.argmin(abs(br.parameter - v)), k] / a - 1)
                for v, a in zip(overlay[0], overlay[1]["psi"], strict=True)]
@@ -332,8 +348,9 @@ def register_cycles(sub) -> None:
     p.add_argument("--max-steps", type=int, default=100, help="continuation steps (default 100)")
     p.add_argument("--h-max", type=float, default=0.2, help="largest scaled step (default 0.2)")
     p.add_argument("--check", type=int, default=0, metavar="N",
-                   help="overlay N time integrations at stable cycles of the branch (those whose "
-                        "other Floquet multipliers are all <= 0.95 in modulus, so a run settles)")
+                   help="overlay N time integrations at stable cycles of the branch (those a run "
+                        "settles onto: the slowest other Floquet multiplier leaves <= 1 %% of a "
+                        "disturbance after --check-t-end)")
     p.add_argument("--check-t-end", type=float, default=60.0,
                    help="simulated time of each --check run [s] (default 60)")
     add_param_args(p)

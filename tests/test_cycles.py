@@ -249,3 +249,21 @@ def test_a_stability_change_without_a_special_point_is_located_within_the_step(c
     assert V[0] - V[1] >= (V[0] - V[2]) / 16 and V[1] > V[2]
     psi = br.amplitudes[:, m.state_names.index("psi")]
     assert psi[1] == pytest.approx(1.4068, abs=2e-3)  # time integration at 29.5 m/s: 1.4066
+
+
+def test_cycles_check_overlays_runs_started_on_the_cycles(tmp_path, capsys):
+    """``cycles --check N`` runs time integrations at N stable cycles (those whose slowest other
+    multiplier decays within the run; the gear's lightly damped modes have |mu| ~0.99 per
+    period, so a fixed bound on |mu| left none) from a point of each cycle, and their settled
+    amplitudes match the branch's."""
+    import re
+
+    from nlgshimmy.cli import main
+
+    assert main(["cycles", "--model", "nonlinear5", "--at", "8", "--set", "Fz=1e5", "--range", "1:100",
+                 "--check", "2", "--no-progress", "--out", str(tmp_path / "c")]) == 0
+    out = capsys.readouterr().out
+    got = re.search(r"time integration \(60 s\) at (\d+) stable cycles: psi amplitudes differ by at most "
+                    r"([\d.]+) %", out)
+    assert got, out
+    assert int(got.group(1)) == 2 and float(got.group(2)) < 0.5
