@@ -64,28 +64,51 @@ class VectorField:
         self.n_params = self._f.size1_in(1)
         self._maps: dict = {}
 
-    def _mapped(self, fun: ca.Function, m: int) -> ca.Function:
+    def _mapped(self, fun: ca.Function, m: int) -> _Call:
         key = (fun.name(), m)
-        if key not in self._maps:
-            self._maps[key] = fun.map(m, [False, True], [False])  # p shared by all points
+        if key not in self._maps:  # p shared by all points
+            self._maps[key] = _Call(fun.map(m, [False, True], [False]))
         return self._maps[key]
 
     def values(self, X: np.ndarray, p: np.ndarray) -> np.ndarray:
         """f at the points X [m, n] -> [m, n]."""
-        m = len(X)
-        return np.asarray(self._mapped(self._f, m)(X.T, p)).T
+        m, n = X.shape
+        return self._mapped(self._f, m)(X, p).reshape(m, n)
 
     def jac_x(self, X: np.ndarray, p: np.ndarray) -> np.ndarray:
         """f_x at the points X [m, n] -> [m, n, n]."""
         m, n = X.shape
-        flat = np.asarray(self._mapped(self._fx, m)(X.T, p))  # n x (n m)
-        return flat.reshape(n, m, n).transpose(1, 0, 2)
+        # column-major n x (n m): point k's column j is the run [(k n + j) n, ... + n)
+        return self._mapped(self._fx, m)(X, p).reshape(m, n, n).transpose(0, 2, 1)
 
     def jac_p(self, X: np.ndarray, p: np.ndarray, k: int) -> np.ndarray:
         """d f / d p_k at the points X [m, n] -> [m, n]."""
         m, n = X.shape
-        flat = np.asarray(self._mapped(self._fp, m)(X.T, p))  # n x (np m)
-        return flat.reshape(n, m, self.n_params)[:, :, k].T
+        return self._mapped(self._fp, m)(X, p).reshape(m, self.n_params, n)[:, k, :]
+
+
+class _Call:
+    """A mapped CasADi function evaluated through its buffer: inputs copied into and the
+    output read from preallocated flat arrays (column-major, i.e. point by point), without
+    the DM conversions of a plain call (a Python list per output, 2.8 s of a 15 s atlas)."""
+
+    def __init__(self, fun: ca.Function):
+        self.fun = fun  # the buffer must not outlive the Function
+        self.args = [np.zeros(fun.nnz_in(i)) for i in range(fun.n_in())]
+        self.res = np.zeros(fun.nnz_out(0))
+        if fun.nnz_out(0) != fun.numel_out(0):
+            raise ValueError(f"{fun.name()}: a sparse output cannot be read as a dense array")
+        self.buf, self.trigger = fun.buffer()
+        for i, a in enumerate(self.args):
+            self.buf.set_arg(i, memoryview(a))
+        self.buf.set_res(0, memoryview(self.res))
+
+    def __call__(self, *inputs) -> np.ndarray:
+        """The output as a fresh flat array (the buffer is reused by the next call)."""
+        for a, v in zip(self.args, inputs, strict=True):
+            a[:] = np.ravel(v)
+        self.trigger()
+        return self.res.copy()
 
 
 def _lagrange_tables(ncol: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
