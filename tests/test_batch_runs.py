@@ -181,6 +181,25 @@ def test_simulate_many_checks_its_inputs(compiled):
     with pytest.raises(ValueError, match="2 options for 3"):
         simulate_many(m, np.tile(m.param_vector(), (3, 1)), [SimulationOptions()] * 2)
     assert simulate_many(m, np.zeros((0, m.n_params))) == []
+    with pytest.raises(ValueError, match=r"x0 has shape \(1, 5\), 2 runs"):
+        simulate_many(m, np.tile(m.param_vector(), (2, 1)), x0=np.zeros((1, 5)))
+
+
+def test_runs_continued_from_their_end_states_in_lanes(compiled):
+    """simulate_many from given start states (runs continued where others ended, as the
+    atlas's probes do): each equals simulate from the same state, and a continued run ends
+    where one run of the whole length does, within the integrator's tolerance."""
+    m = compiled("nonlinear9")
+    P = _grid(m, [20.0, 60.0, 90.0], [5e4, 1.5e5])
+    first = SimulationOptions(t_end=2.0, window=1.0)
+    ends = np.array([r.x[:, -1] for r in simulate_many(m, P, first)])
+    rest = SimulationOptions(t_end=1.5, window=1.0)
+    continued = simulate_many(m, P, rest, x0=ends)
+    for p, x, b in zip(P, ends, continued, strict=True):
+        _same(simulate(m, p, rest, x0=x), b)
+    whole = simulate_many(m, P, SimulationOptions(t_end=3.5, window=1.0))
+    for w, b in zip(whole, continued, strict=True):
+        np.testing.assert_allclose(b.x[:, -1], w.x[:, -1], rtol=1e-4, atol=1e-6)
 
 
 @pytest.mark.parametrize("n, workers, lanes, expect", [

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..nonlinear.attractors import PointAttractors, Start, group_runs
-from ..nonlinear.simulate import SimulationOptions, StateLimits, simulate, simulate_many
+from ..nonlinear.simulate import SimulationOptions, StateLimits, simulate_many
 
 #: small and large disturbances (psi0, delta0 [rad] on the static equilibrium); 0.95 rad is
 #: inside the large torsional cycles' basin (they reach 1.08-1.47 rad on seed-table1-klambda3)
@@ -107,11 +107,13 @@ def attractors_at(model, points, starts=STARTS, sim: SimulationOptions = SIM,
     if not short:
         return out
     rest = replace(sim, t_end=sim.t_end - first)
-    for p, outs in zip(points, out, strict=True):
-        for k, o in enumerate(outs):
-            if o.kind == UNSETTLED:  # the rest of the run, from its end state
-                r = simulate(model, p, rest, x0=o.x_end)
-                outs[k] = _outcomes(model, group_runs((Start(*o.start),), [r], keep_results=True))[0]
+    todo = [(i, k) for i, outs in enumerate(out) for k, o in enumerate(outs) if o.kind == UNSETTLED]
+    if todo:  # the rest of these runs, from their end states, together in lanes
+        runs = simulate_many(model, points[[i for i, _ in todo]], rest,
+                             x0=[out[i][k].x_end for i, k in todo])
+        for (i, k), r in zip(todo, runs, strict=True):
+            start = Start(*out[i][k].start)
+            out[i][k] = _outcomes(model, group_runs((start,), [r], keep_results=True))[0]
     return out
 
 

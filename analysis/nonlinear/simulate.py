@@ -498,8 +498,9 @@ def _simulate_generated(model: CompiledModel, p: np.ndarray, x0: np.ndarray, opt
 
 
 def simulate_many(model: CompiledModel, P, options=None,
-                  max_memory: float = DEFAULT_MAX_MEMORY) -> list[SimulationResult]:
-    """:func:`simulate` at each row of P [k, np] from its default start; ``options``: one
+                  max_memory: float = DEFAULT_MAX_MEMORY, x0=None) -> list[SimulationResult]:
+    """:func:`simulate` at each row of P [k, np] from its default start, or from row i of
+    ``x0`` [k, n] (the states, SI units; e.g. where earlier runs ended); ``options``: one
     SimulationOptions for every row or a sequence of k (e.g. one per start). The runs of the
     generated integrator advance together in SIMD lanes (:func:`.run_driver.run_many`): each
     result is the one :func:`simulate` gives, bit for bit. Rows with the CVODES integrator run
@@ -514,17 +515,24 @@ def simulate_many(model: CompiledModel, P, options=None,
     options = list(options)
     if len(options) != len(P):
         raise ValueError(f"simulate_many: {len(options)} options for {len(P)} parameter rows")
+    if x0 is not None:
+        x0 = np.atleast_2d(np.asarray(x0, dtype=float))
+        if x0.shape != (len(P), model.n_states):
+            raise ValueError(f"x0 has shape {x0.shape}, {len(P)} runs of {model.name} need "
+                             f"({len(P)}, {model.n_states})")
     results: list[SimulationResult | None] = [None] * len(P)
     rows, starts, settings, known = [], [], [], {}
     for i, (p, opts) in enumerate(zip(P, options, strict=True)):
         if opts.integrator != "generated":
-            results[i] = simulate(model, p, opts, max_memory=max_memory)
+            results[i] = simulate(model, p, opts, max_memory=max_memory,
+                                  x0=None if x0 is None else x0[i])
             continue
         if id(opts) not in known:
             check_memory(model, opts, max_memory)
             known[id(opts)] = _driver_settings(model, opts)
         try:
-            starts.append(initial_state(model, p, opts.psi0, opts.start, opts.delta0))
+            starts.append(initial_state(model, p, opts.psi0, opts.start, opts.delta0)
+                          if x0 is None else x0[i].copy())
         except (RuntimeError, np.linalg.LinAlgError) as exc:  # no static equilibrium: no run
             results[i] = _not_started(model, p, opts, f"no static equilibrium: {exc}")
             continue
