@@ -169,9 +169,15 @@ def test_probe_runs_go_on_only_while_unsettled(compiled, monkeypatch):
     (short,) = S.attractors(m, p, starts[:1], S.replace(S.SIM, t_end=20.0))
     assert short.kind == S.UNSETTLED
     full = S.attractors(m, p, starts)
-    calls = []
-    original = S.simulate
-    monkeypatch.setattr(S, "simulate", lambda *a, **k: calls.append(1) or original(*a, **k))
+    calls = []  # the runs continued from where they stopped: x0 given
+    original = S.simulate_many
+
+    def counted(model, P, options=None, *a, x0=None, **k):
+        if x0 is not None:
+            calls.extend([1] * len(P))
+        return original(model, P, options, *a, x0=x0, **k)
+
+    monkeypatch.setattr(S, "simulate_many", counted)
     probe = S.attractors(m, p, starts, S.PROBE_SIM, first=S.PROBE_FIRST)
     assert [o.kind for o in probe] == [o.kind for o in full] == [S.CYCLE, S.CYCLE]
     for a, b in zip(probe, full, strict=True):  # within the probes' SAME_CYCLE_RTOL (2 %)

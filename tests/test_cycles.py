@@ -267,3 +267,38 @@ def test_cycles_check_overlays_runs_started_on_the_cycles(tmp_path, capsys):
                     r"([\d.]+) %", out)
     assert got, out
     assert int(got.group(1)) == 2 and float(got.group(2)) < 0.5
+
+
+@pytest.mark.parametrize("name", ["nonlinear5", "coulomb9"])
+def test_condensed_bordered_solve_equals_the_sparse_lu(compiled, name):
+    """The collocation Jacobian's bordered system solved by condensation (every interval's
+    Gauss-point unknowns eliminated, then the cyclic system of the mesh points) gives the
+    sparse LU's solution on a non-uniform mesh with scaled columns; a matrix of another
+    pattern falls back to the sparse LU."""
+    from scipy import sparse
+
+    from nlgshimmy.analysis.bifurcation import continuation as cont
+    from nlgshimmy.analysis.bifurcation.collocation import CollocationSystem
+
+    m = compiled(name)
+    rng = np.random.default_rng(3)
+    mesh = np.sort(np.r_[0.0, rng.uniform(0.02, 0.98, 11), 1.0])
+    sysm = CollocationSystem(m, m.n_states, mesh, 4, m.param_names.index("V"))
+    p = m.param_vector(V=40.0, Fz=1e5)
+    # near the static equilibrium (coulomb9: far off it the stroke or the tyre leave their range)
+    X = m.equilibrium_guess(p) + 1e-4 * rng.standard_normal((sysm.ntst, 5, m.n_states))
+    u = sysm.pack(X, 0.06, 40.0)
+    s = np.exp(rng.uniform(-3, 3, sysm.size))
+    J = cont._scale_columns(sysm.jacobian(u, p, u), s)
+    row, rhs = rng.standard_normal(sysm.size), rng.standard_normal(sysm.size)
+    ref = cont.sparse_bordered_solve(J, row, rhs)
+    z = sysm.bordered_solve(J, row, rhs)
+    assert np.max(np.abs(z - ref)) <= 1e-9 * np.max(np.abs(ref))
+    M = sparse.vstack([J, sparse.csr_matrix(row[None, :])])
+    assert np.max(np.abs(M @ z - rhs)) <= 1e-9 * np.max(np.abs(rhs))
+    # a coupling outside the collocation pattern (interval 0 to interval 2): the sparse LU
+    J2 = J.tolil()
+    J2[0, 2 * 5 * m.n_states + 7] = 0.5
+    J2 = J2.tocsr()
+    ref2 = cont.sparse_bordered_solve(J2, row, rhs)
+    np.testing.assert_array_equal(sysm.bordered_solve(J2, row, rhs), ref2)

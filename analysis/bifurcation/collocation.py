@@ -252,6 +252,77 @@ class CollocationSystem:
                                self._phase_weights(ref).ravel()])
         return sps.csc_matrix((data, (self._rows, self._cols)), shape=(self.n_x + 1, self.size))
 
+    def bordered_solve(self, J, row: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """Solve [J; row^T] z = rhs for a Jacobian J [size-1, size] of these equations (its
+        columns may be scaled) by condensation, as AUTO does: the Gauss-point unknowns of
+        every interval are eliminated with a dense LU of that interval's collocation block,
+        which leaves the mesh-point values, T and q in a cyclic block-bidiagonal system of
+        ntst n + 2 unknowns (sparse LU with pivoting). The same solution as the sparse LU of
+        the whole matrix (to rounding), at a fraction of its cost (nonlinear9, ntst 40: a
+        tenth). A J of another pattern goes to the generic sparse solve. LinAlgError if
+        singular."""
+        from scipy.sparse import coo_matrix
+
+        from .continuation import sparse_bordered_solve, sparse_solve
+
+        N, d, n = self.ntst, self.ncol, self.n
+        b, dn, nx = (d + 1) * n, d * n, self.n_x
+        if J.shape != (nx + 1, nx + 2):
+            return sparse_bordered_solve(J, row, rhs)
+        C = J.tocoo()
+        r, c, v = C.row, C.col, C.data
+        blk = r < nx
+        ri, rl = r[blk] // b, r[blk] % b
+        cj, cl, vb = c[blk], c[blk] % b, v[blk]
+        ci = cj // b
+        own = (cj < nx) & (ci == ri)
+        nxt = (cj < nx) & (ci == (ri + 1) % N) & (cl < n) & (rl >= dn)
+        glob = cj >= nx
+        if not np.all(own | nxt | glob):
+            return sparse_bordered_solve(J, row, rhs)  # not the collocation pattern
+        L = np.zeros((N, b, b))
+        L[ri[own], rl[own], cl[own]] = vb[own]
+        E = np.zeros((N, n, n))  # the continuity rows' next-interval start block
+        E[ri[nxt], rl[nxt] - dn, cl[nxt]] = vb[nxt]
+        G = np.zeros((N, b, 2))  # the T and q columns
+        G[ri[glob], rl[glob], cj[glob] - nx] = vb[glob]
+        R = np.zeros((2, nx + 2))  # the dense rows: the phase condition (J's last) and row
+        last = ~blk
+        R[0, c[last]] = v[last]
+        R[1] = row
+        rhs = np.asarray(rhs, dtype=float)
+        rb = rhs[:nx].reshape(N, b)
+        Rx = R[:, :nx].reshape(2, N, b)
+        # interior unknowns: Ci xint = r_c - Cb x0 - Gc g (Ci: collocation rows x Gauss points)
+        Ci, Cb = L[:, :dn, n:], L[:, :dn, :n]
+        rhs_loc = np.concatenate([Cb, G[:, :dn, :], rb[:, :dn, None]], axis=2)
+        Z = np.linalg.solve(Ci, rhs_loc)  # [N, dn, n + 3]
+        Zb, Zg, Zr = Z[:, :, :n], Z[:, :, n:n + 2], Z[:, :, n + 2]
+        Di = L[:, dn:, n:]
+        A = L[:, dn:, :n] - Di @ Zb  # [N, n, n]
+        Gr = G[:, dn:, :] - Di @ Zg  # [N, n, 2]
+        rr = rb[:, dn:] - np.einsum("iab,ib->ia", Di, Zr)
+        Rint = Rx[:, :, n:]  # [2, N, dn]
+        Rr0 = Rx[:, :, :n] - np.einsum("kia,iab->kib", Rint, Zb)  # [2, N, n]
+        Rrg = R[:, nx:] - np.einsum("kia,iag->kg", Rint, Zg)
+        rR = rhs[nx:] - np.einsum("kia,ia->k", Rint, Zr)
+        # the reduced system in (x0_0, ..., x0_{N-1}, T, q): row block i holds A_i at x0_i,
+        # E_i at x0_{i+1} (cyclic) and Gr_i at (T, q); then the two dense rows
+        m = N * n
+        i, a, k = np.meshgrid(np.arange(N), np.arange(n), np.arange(n), indexing="ij")
+        ig, ag, g2 = np.meshgrid(np.arange(N), np.arange(n), np.arange(2), indexing="ij")
+        rows = np.concatenate([(i * n + a).ravel(), (i * n + a).ravel(), (ig * n + ag).ravel(),
+                               np.repeat([m, m + 1], m + 2)])
+        cols = np.concatenate([(i * n + k).ravel(), ((i + 1) % N * n + k).ravel(),
+                               (m + g2).ravel(), np.tile(np.arange(m + 2), 2)])
+        vals = np.concatenate([A.ravel(), E.ravel(), Gr.ravel(),
+                               np.concatenate([Rr0.reshape(2, m), Rrg], axis=1).ravel()])
+        M = coo_matrix((vals, (rows, cols)), shape=(m + 2, m + 2))
+        y = sparse_solve(M, np.concatenate([rr.ravel(), rR]))
+        x0, g = y[:m].reshape(N, n), y[m:]
+        xint = Zr - np.einsum("iab,ib->ia", Zb, x0) - Zg @ g
+        return np.concatenate([np.concatenate([x0, xint], axis=1).ravel(), g])
+
     def param_column(self, u: np.ndarray, p: np.ndarray, k: int) -> np.ndarray:
         """dG/dp_k [size-1] for any parameter k (zero in continuity and phase rows)."""
         X, T, pq, Xc = self._pieces(u, p)

@@ -48,20 +48,47 @@ class ContinuationError(RuntimeError):
 
 
 def _issparse(J) -> bool:
-    return hasattr(J, "tocsc")  # scipy.sparse matrices and arrays
+    return hasattr(J, "tocsc")  # scipy.sparse matrices and arrays (and StructuredJacobian)
+
+
+@dataclass
+class StructuredJacobian:
+    """A sparse Jacobian with a solver that knows its structure: ``solve(matrix, row, rhs)``
+    solves [matrix; row^T] z = rhs (e.g. :meth:`.collocation.CollocationSystem.bordered_solve`
+    by condensation). What a ``jacobian(u)`` callback may return instead of the bare matrix;
+    column scaling keeps the solver."""
+
+    matrix: object
+    solve: Callable
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.matrix.shape
+
+    def tocsc(self):
+        return self.matrix.tocsc()
+
+    def toarray(self) -> np.ndarray:
+        return self.matrix.toarray()
 
 
 def _as_jacobian(J):
     """A dense float array, or a scipy.sparse matrix kept sparse (CSR)."""
+    if isinstance(J, StructuredJacobian):
+        return StructuredJacobian(_as_jacobian(J.matrix), J.solve)
     return J.tocsr().astype(float) if _issparse(J) else np.asarray(J, dtype=float)
 
 
 def _finite(J) -> bool:
+    if isinstance(J, StructuredJacobian):
+        J = J.matrix
     return bool(np.all(np.isfinite(J.data if _issparse(J) else J)))
 
 
 def _scale_columns(J, s: np.ndarray):
     """J diag(s) (chain rule dr/dw = dr/du diag(s) for u = w * s)."""
+    if isinstance(J, StructuredJacobian):
+        return StructuredJacobian(_scale_columns(J.matrix, s), J.solve)
     if _issparse(J):
         from scipy.sparse import diags
 
@@ -69,24 +96,36 @@ def _scale_columns(J, s: np.ndarray):
     return J * s
 
 
+def sparse_solve(A, rhs: np.ndarray) -> np.ndarray:
+    """Solve the square sparse system A z = rhs (SuperLU); LinAlgError if singular."""
+    import warnings
+
+    from scipy.sparse.linalg import MatrixRankWarning, spsolve
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", MatrixRankWarning)
+        try:
+            # minimum degree on A^T + A: 25 % less time, 35 % less fill than COLAMD on
+            # the cyclic block-banded collocation matrices (nonlinear5, ntst = 40)
+            z = spsolve(A.tocsc(), rhs, permc_spec="MMD_AT_PLUS_A")
+        except MatrixRankWarning:
+            raise np.linalg.LinAlgError("singular bordered matrix") from None
+    return np.asarray(z, dtype=float)
+
+
+def sparse_bordered_solve(J, row: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve [J; row^T] z = rhs for a scipy.sparse J; LinAlgError if singular."""
+    from scipy.sparse import csr_matrix, vstack
+
+    return sparse_solve(vstack([J, csr_matrix(row[None, :])]), rhs)
+
+
 def _bordered_solve(J, row: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Solve [J; row^T] z = rhs (dense or sparse J); LinAlgError if singular."""
+    """Solve [J; row^T] z = rhs (dense, sparse or structured J); LinAlgError if singular."""
+    if isinstance(J, StructuredJacobian):
+        return J.solve(J.matrix, row, rhs)
     if _issparse(J):
-        import warnings
-
-        from scipy.sparse import csr_matrix, vstack
-        from scipy.sparse.linalg import MatrixRankWarning, spsolve
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("error", MatrixRankWarning)
-            try:
-                # minimum degree on A^T + A: 25 % less time, 35 % less fill than COLAMD on
-                # the cyclic block-banded collocation matrices (nonlinear5, ntst = 40)
-                z = spsolve(vstack([J, csr_matrix(row[None, :])]).tocsc(), rhs,
-                            permc_spec="MMD_AT_PLUS_A")
-            except MatrixRankWarning:
-                raise np.linalg.LinAlgError("singular bordered matrix") from None
-        return np.asarray(z, dtype=float)
+        return sparse_bordered_solve(J, row, rhs)
     return np.linalg.solve(np.vstack([J, row]), rhs)
 
 
@@ -136,9 +175,7 @@ def newton(residual: Residual, jacobian: Jacobian, u0: np.ndarray, tol: float = 
             if border is not None:
                 du = _bordered_solve(J, border[0], -r)
             elif _issparse(J):
-                from scipy.sparse.linalg import spsolve
-
-                du = np.asarray(spsolve(J.tocsc(), -r), dtype=float)
+                du = sparse_solve(J, -r)
             else:
                 du = np.linalg.solve(J, -r)
         except np.linalg.LinAlgError:

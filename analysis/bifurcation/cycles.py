@@ -155,12 +155,15 @@ class CycleProblem:
     def residual(self, u: np.ndarray) -> np.ndarray:
         return self.system.residual(u, self.p, self.ref)
 
-    def jacobian(self, u: np.ndarray):
+    def jacobian(self, u: np.ndarray) -> cont.StructuredJacobian:
+        """The collocation Jacobian at u, with its solver by condensation
+        (:meth:`.collocation.CollocationSystem.bordered_solve`)."""
         key = self._key(u) + self.ref.tobytes()
         if key not in self._jac:
             if len(self._jac) > 8:
                 self._jac.clear()
-            self._jac[key] = self.system.jacobian(u, self.p, self.ref)
+            self._jac[key] = cont.StructuredJacobian(self.system.jacobian(u, self.p, self.ref),
+                                                     self.system.bordered_solve)
         return self._jac[key]
 
     def multipliers(self, u: np.ndarray) -> np.ndarray:
