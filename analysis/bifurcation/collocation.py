@@ -166,6 +166,7 @@ class CollocationSystem:
                                 / math.factorial(self.ncol + 1))
         self.n_x = self.ntst * (self.ncol + 1) * self.n
         self.size = self.n_x + 2
+        self._pattern = None  # (key, entry -> block index) of the last Jacobian pattern solved
         self._build()
 
     # --- layout -----------------------------------------------------------------------
@@ -252,6 +253,35 @@ class CollocationSystem:
                                self._phase_weights(ref).ravel()])
         return sps.csc_matrix((data, (self._rows, self._cols)), shape=(self.n_x + 1, self.size))
 
+    def _block_index(self, J) -> np.ndarray | None:
+        """Where each stored entry of the CSR matrix J goes in the condensation's blocks (the
+        flat concatenation of L [N, b, b], E [N, n, n], G [N, b, 2] and the phase row), or
+        None if J has an entry outside the collocation pattern. Cached for J's pattern (the
+        continuation's Jacobians on one mesh share it)."""
+        key = hash((J.indptr.tobytes(), J.indices.tobytes()))
+        if self._pattern is not None and self._pattern[0] == key:
+            return self._pattern[1]
+        N, d, n = self.ntst, self.ncol, self.n
+        b, dn, nx = (d + 1) * n, d * n, self.n_x
+        r = np.repeat(np.arange(J.shape[0]), np.diff(J.indptr))
+        c = J.indices.astype(np.int64)
+        ri, rl, ci, cl = r // b, r % b, c // b, c % b
+        block = r < nx
+        own = block & (c < nx) & (ci == ri)
+        nxt = block & (c < nx) & (ci == (ri + 1) % N) & (cl < n) & (rl >= dn)
+        glob = block & (c >= nx)
+        phase = ~block
+        dest = np.full(r.size, -1, dtype=np.int64)
+        o_e, o_g = N * b * b, N * b * b + N * n * n
+        o_r = o_g + N * b * 2
+        dest[own] = (ri[own] * b + rl[own]) * b + cl[own]
+        dest[nxt] = o_e + (ri[nxt] * n + rl[nxt] - dn) * n + cl[nxt]
+        dest[glob] = o_g + (ri[glob] * b + rl[glob]) * 2 + c[glob] - nx
+        dest[phase] = o_r + c[phase]
+        dest = None if np.any(dest < 0) else dest
+        self._pattern = (key, dest)
+        return dest
+
     def bordered_solve(self, J, row: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         """Solve [J; row^T] z = rhs for a Jacobian J [size-1, size] of these equations (its
         columns may be scaled) by condensation, as AUTO does: the Gauss-point unknowns of
@@ -267,29 +297,16 @@ class CollocationSystem:
 
         N, d, n = self.ntst, self.ncol, self.n
         b, dn, nx = (d + 1) * n, d * n, self.n_x
-        if J.shape != (nx + 1, nx + 2):
-            return sparse_bordered_solve(J, row, rhs)
-        C = J.tocoo()
-        r, c, v = C.row, C.col, C.data
-        blk = r < nx
-        ri, rl = r[blk] // b, r[blk] % b
-        cj, cl, vb = c[blk], c[blk] % b, v[blk]
-        ci = cj // b
-        own = (cj < nx) & (ci == ri)
-        nxt = (cj < nx) & (ci == (ri + 1) % N) & (cl < n) & (rl >= dn)
-        glob = cj >= nx
-        if not np.all(own | nxt | glob):
+        J = J.tocsr()
+        dest = self._block_index(J) if J.shape == (nx + 1, nx + 2) else None
+        if dest is None:
             return sparse_bordered_solve(J, row, rhs)  # not the collocation pattern
-        L = np.zeros((N, b, b))
-        L[ri[own], rl[own], cl[own]] = vb[own]
-        E = np.zeros((N, n, n))  # the continuity rows' next-interval start block
-        E[ri[nxt], rl[nxt] - dn, cl[nxt]] = vb[nxt]
-        G = np.zeros((N, b, 2))  # the T and q columns
-        G[ri[glob], rl[glob], cj[glob] - nx] = vb[glob]
-        R = np.zeros((2, nx + 2))  # the dense rows: the phase condition (J's last) and row
-        last = ~blk
-        R[0, c[last]] = v[last]
-        R[1] = row
+        sizes = np.cumsum([0, N * b * b, N * n * n, N * b * 2, nx + 2])
+        buf = np.bincount(dest, weights=J.data, minlength=sizes[-1])
+        L = buf[:sizes[1]].reshape(N, b, b)  # interval i's rows and columns
+        E = buf[sizes[1]:sizes[2]].reshape(N, n, n)  # its continuity rows at x0_{i+1}
+        G = buf[sizes[2]:sizes[3]].reshape(N, b, 2)  # its rows at the T and q columns
+        R = np.stack([buf[sizes[3]:], row])  # the dense rows: the phase condition (J's last), row
         rhs = np.asarray(rhs, dtype=float)
         rb = rhs[:nx].reshape(N, b)
         Rx = R[:, :nx].reshape(2, N, b)

@@ -76,7 +76,7 @@ def _as_jacobian(J):
     """A dense float array, or a scipy.sparse matrix kept sparse (CSR)."""
     if isinstance(J, StructuredJacobian):
         return StructuredJacobian(_as_jacobian(J.matrix), J.solve)
-    return J.tocsr().astype(float) if _issparse(J) else np.asarray(J, dtype=float)
+    return J.tocsr().astype(float, copy=False) if _issparse(J) else np.asarray(J, dtype=float)
 
 
 def _finite(J) -> bool:
@@ -90,9 +90,9 @@ def _scale_columns(J, s: np.ndarray):
     if isinstance(J, StructuredJacobian):
         return StructuredJacobian(_scale_columns(J.matrix, s), J.solve)
     if _issparse(J):
-        from scipy.sparse import diags
-
-        return (J @ diags(s)).tocsr()
+        J = J.tocsr(copy=True)
+        J.data *= s[J.indices]  # column j of every row times s_j
+        return J
     return J * s
 
 
