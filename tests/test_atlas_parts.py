@@ -275,7 +275,7 @@ def test_coulomb9_lateral_fold_curve_runs_edge_to_edge(compiled):
     """coulomb9's lateral fold curve from the LPC at (16.75 m/s, 79.1 kN): at the cycles'
     corrector tolerance 1e-9 it stalled at (6.25 m/s, 124.1 kN) (max|r| 1.24e-9); at the
     atlas's FOLD_TOL it runs from the V = 100 m/s edge (104.0 kN) to the V = 5 m/s edge
-    (134.3 kN), through 72.74 kN at 50 m/s (the `cycles` branch's fold, 72729.8 N). ~2 min."""
+    (134.3 kN), through 72.74 kN at 50 m/s (the `cycles` branch's fold, 72729.8 N). ~40 s."""
     from nlgshimmy.analysis.bifurcation.cycles import CycleSettings
 
     m = compiled("coulomb9")
