@@ -275,7 +275,10 @@ def test_coulomb9_lateral_fold_curve_runs_edge_to_edge(compiled):
     """coulomb9's lateral fold curve from the LPC at (16.75 m/s, 79.1 kN): at the cycles'
     corrector tolerance 1e-9 it stalled at (6.25 m/s, 124.1 kN) (max|r| 1.24e-9); at the
     atlas's FOLD_TOL it runs from the V = 100 m/s edge (104.0 kN) to the V = 5 m/s edge
-    (134.3 kN), through 72.74 kN at 50 m/s (the `cycles` branch's fold, 72729.8 N). ~40 s."""
+    (134.3 kN), through 72.74 kN at 50 m/s (the `cycles` branch's fold, 72729.8 N). The mesh
+    adapts along the curve: every point's error estimate stays within 1.5 mesh_tol (on the
+    slice's fixed mesh it reached 9.7e-4 at 8.4 m/s, and the curve lay 0.17 % off a uniform
+    ntst-120 curve there; adapted: 5e-5). ~20 s."""
     from nlgshimmy.analysis.bifurcation.cycles import CycleSettings
 
     m = compiled("coulomb9")
@@ -290,6 +293,8 @@ def test_coulomb9_lateral_fold_curve_runs_edge_to_edge(compiled):
     V, F = np.asarray(fc["V"]), np.asarray(fc["Fz"])
     assert np.interp(50.0, V[::-1], F[::-1]) == pytest.approx(72730.0, rel=1e-3)
     assert F[-1] == pytest.approx(134.3e3, rel=0.01)
+    assert max(fc["mesh_error"]) <= A.FOLD_MESH_SLACK * CycleSettings().mesh_tol
+    assert max(fc["ntst"]) >= 30  # it started from the slice's ntst-30 cycles
 
 
 def test_a_probe_run_on_a_known_cycle_starts_no_branch_again():

@@ -208,8 +208,11 @@ def test_bautin_fold_curve_emanates_from_the_gh_point(normal_forms, tmp_path):
     assert c3.min() == pytest.approx(0.02) and c3.max() == pytest.approx(0.6)
     coef = np.polyfit(c3, fc.first_values, 2)  # mu(0) = 0 and dmu/dc3(0) = 0: the GH point
     assert abs(coef[2]) < 1e-8 and abs(coef[1]) < 1e-7
+    assert fc.max_mesh_error <= CycleSettings().mesh_tol and set(fc.ntst) == {12}
     back = FoldCurve.load(fc.save(tmp_path / "fold.csv"))
     assert np.allclose(back.first_values, fc.first_values) and back.status == fc.status
+    np.testing.assert_allclose(back.mesh_error, fc.mesh_error, rtol=1e-10)
+    np.testing.assert_array_equal(back.ntst, fc.ntst)
     back.plot(tmp_path / "fold.png")
     assert (tmp_path / "fold.png").stat().st_size > 0
 

@@ -87,6 +87,9 @@ HOPF_RETRIES = 2
 FOLD_TOL = 1e-8
 #: continuation steps of a fold-of-cycles curve per direction
 FOLD_MAX_STEPS = 250
+#: a fold curve whose mesh error estimate exceeds this times the cycles' mesh_tol (the
+#: adaptive curve's points stay within ~1.1 mesh_tol, unless ntst_max is reached) gets a note
+FOLD_MESH_SLACK = 1.5
 
 
 def _slice_task(manifest: str, chunk_id: int, p: np.ndarray, fz: float,
@@ -436,9 +439,11 @@ class StabilityAtlas:
         lines.append(f"  fold-of-cycles curves: {len(self.fold_curves)}")
         for fc in self.fold_curves:
             V, F = np.asarray(fc["V"]), np.asarray(fc["Fz"])
+            mesh = (f"; mesh error <= {max(fc['mesh_error']):.2g} (ntst {min(fc['ntst'])}-"
+                    f"{max(fc['ntst'])})" if fc.get("mesh_error") else "")
             lines.append(f"    {fc.get('mode', 'cycle')} folds: {len(V)} points, V {V.min():.4g}.."
                          f"{V.max():.4g} m/s, Fz {F.min() / 1e3:.4g}..{F.max() / 1e3:.4g} kN; ends: "
-                         + " / ".join(fc.get("ends", fc["status"])))
+                         + " / ".join(fc.get("ends", fc["status"])) + mesh)
         kinds: dict[str, int] = {}
         for s in self.special:
             if s["kind"] in ("LPC", "PD", "NS"):
@@ -716,7 +721,18 @@ def _fold_curves(model, lpcs: list, v_range, fz_range, notes: list[str]) -> list
         ps, de = (s.amplitudes[br.state_names.index(n)] for n in _psi_delta_names(br))
         rec = {"V": fc.first_values, "Fz": fc.second_values, "period": fc.period,
                "status": list(fc.status), "mode": cycle_mode(ps, de),
-               "start": [float(s.parameter), f], "ends": []}
+               "start": [float(s.parameter), f], "ends": [],
+               "mesh_error": fc.mesh_error.tolist(), "ntst": fc.ntst.tolist()}
+        from .cycles import CycleSettings
+
+        tol = CycleSettings().mesh_tol
+        if fc.max_mesh_error > FOLD_MESH_SLACK * tol:
+            k = int(np.argmax(fc.mesh_error))
+            notes.append(f"fold curve ({rec['mode']}) from the LPC at V = {s.parameter:.4g} m/s, "
+                         f"Fz = {f / 1e3:.4g} kN: its mesh error estimate reaches "
+                         f"{fc.max_mesh_error:.2g} (mesh_tol {tol:g}) at V = {fc.first_values[k]:.4g} "
+                         f"m/s, Fz = {fc.second_values[k] / 1e3:.4g} kN (ntst {fc.ntst[k]}): there "
+                         "the curve is less accurate than the branches")
         for k, (st, msg) in zip((0, -1), zip(fc.status, fc.messages, strict=True), strict=True):
             v_end, f_end = float(fc.first_values[k]), float(fc.second_values[k])
             edge = _edge(v_end, f_end, v_range, fz_range)

@@ -125,6 +125,16 @@ class FoldCurve:
     status: tuple[str, str]  # the two ends
     messages: tuple[str, str] = ("", "")
     params: dict[str, float] = field(default_factory=dict)
+    mesh_error: np.ndarray | None = None  # [m] each point's error estimate on its mesh
+    ntst: np.ndarray | None = None  # [m] its mesh's intervals
+
+    @property
+    def max_mesh_error(self) -> float:
+        """The largest error estimate of the curve's cycles (units of their amplitudes; NaN
+        if not recorded)."""
+        if self.mesh_error is None or not len(self.mesh_error):
+            return float("nan")
+        return float(np.max(self.mesh_error))
 
     def __len__(self) -> int:
         return len(self.first_values)
@@ -137,8 +147,11 @@ class FoldCurve:
         """CSV of the points plus ``<path>.json`` with the model hash, parameters, ends."""
         path = Path(path)
         cols = [self.first_values, self.second_values, self.period, *self.amplitudes.T]
-        header = ",".join([self.first, self.second, "period [s]",
-                           *[f"amp_{n}" for n in self.state_names]])
+        header = [self.first, self.second, "period [s]", *[f"amp_{n}" for n in self.state_names]]
+        if self.mesh_error is not None:
+            cols += [self.mesh_error, self.ntst]
+            header += ["mesh_error", "ntst"]
+        header = ",".join(header)
         np.savetxt(path, np.column_stack(cols), delimiter=",", header=header, comments="",
                    fmt="%.12g")
         meta = {"model": self.model, "model_hash": self.model_hash, "first": self.first,
@@ -158,9 +171,12 @@ class FoldCurve:
         path = Path(path)
         meta = json.loads(path.with_suffix(path.suffix + ".json").read_text())
         data = np.atleast_2d(np.loadtxt(path, delimiter=",", skiprows=1))
+        n = len(meta["state_names"])
+        mesh = data.shape[1] >= 5 + n  # written with the points' mesh errors
         return cls(meta["model"], meta["model_hash"], meta["first"], meta["second"], data[:, 0],
-                   data[:, 1], data[:, 2], data[:, 3:], meta["state_names"],
-                   tuple(meta["status"]), tuple(meta["messages"]), meta["params"])
+                   data[:, 1], data[:, 2], data[:, 3:3 + n], meta["state_names"],
+                   tuple(meta["status"]), tuple(meta["messages"]), meta["params"],
+                   data[:, 3 + n] if mesh else None, data[:, 4 + n].astype(int) if mesh else None)
 
 
 def fold_curve(model, branch: CycleBranch, fold: SpecialPoint, second: str,
@@ -172,7 +188,10 @@ def fold_curve(model, branch: CycleBranch, fold: SpecialPoint, second: str,
     The curve is followed both ways until it leaves the box (``first_range`` x
     ``second_range`` [SI]), fails (status and last good point), or ends after ``max_steps``;
     ``tol``: the corrector's max|r| (default ``settings.tol``; the fold system's Jacobian
-    holds a difference quotient, so Newton converges only linearly below ~1e-9).
+    holds a difference quotient, so Newton converges only linearly below ~1e-9). The mesh
+    adapts along the curve as on a cycle branch: a point whose error estimate exceeds
+    ``settings.mesh_tol`` ends a piece, and the curve goes on from it on an equidistributed
+    mesh (ntst up to ``settings.ntst_max``); every point's estimate is in ``mesh_error``.
     """
     if fold.kind != "LPC" or fold.u is None:
         raise CycleError("fold_curve needs a located LPC point of a branch computed in this "
@@ -181,35 +200,86 @@ def fold_curve(model, branch: CycleBranch, fold: SpecialPoint, second: str,
     settings = settings or CycleSettings(ntst=len(mesh) - 1, ncol=branch.ncol)
     p = np.array([branch.params[n] for n in model.param_names])
     problem = CycleProblem(model, p, branch.free, settings, mesh=mesh)
-    fs = FoldSystem(problem, second, fold.u)
+    start_system = problem.system
     i2 = model.param_names.index(second)
     U0 = np.append(fold.u, p[i2])
     amp = problem.amplitudes(fold.u)
-    amp = np.maximum(amp, 1e-2 * max(amp.max(), 1e-12))  # as for cycle branches (cycles.py)
-    scale = np.append(problem.scale(fold.u, amp), max(np.ptp(second_range), 1e-12) / 20)
-    if first_range is not None:
-        scale[-2] = max(np.ptp(first_range), 1e-12) / 20
-    lo = np.full(U0.size, -np.inf)
-    hi = np.full(U0.size, np.inf)
-    lo[-1], hi[-1] = second_range
-    if first_range is not None:
-        lo[-2], hi[-2] = first_range
+    problem.state_scale = np.maximum(amp, 1e-2 * max(amp.max(), 1e-12))  # as for cycle branches
     cs = cont.ContinuationSettings(h0=0.05, h_min=1e-5, h_max=0.5, max_steps=max_steps,
                                    tol=settings.tol if tol is None else tol)
     ends = []
     for sign in (1.0, -1.0):
-        fs.renew_borders(U0)
+        problem.use_system(start_system)
         direction = np.zeros(U0.size)
         direction[-1] = sign
-        br = cont.continue_branch(fs.residual, fs.jacobian, U0, direction=direction, settings=cs,
+        label = f"fold curve {'up' if sign > 0 else 'down'}" if progress else False
+        ends.append(_adaptive_fold_direction(problem, second, U0, direction, cs, second_range,
+                                             first_range, label))
+    (rec1, st1, msg1), (rec0, st0, msg0) = ends[1], ends[0]
+    rec = {k: np.concatenate([rec1[k][::-1], rec0[k][1:]]) for k in rec0}
+    return FoldCurve(model.name, model.hash, branch.free, second, rec["first"], rec["second"],
+                     rec["period"], rec["amplitudes"], problem.state_names, (st1, st0), (msg1, msg0),
+                     dict(zip(model.param_names, map(float, p), strict=True)), rec["mesh_error"],
+                     rec["ntst"].astype(int))
+
+
+def _adaptive_fold_direction(problem: CycleProblem, second: str, U: np.ndarray,
+                             direction: np.ndarray, cs, second_range, first_range, progress):
+    """One direction of a fold curve from U (cycle unknowns and the second parameter), in
+    pieces on the meshes the error estimate asks for (:meth:`CycleProblem.proposed_mesh`).
+    Returns (the points' record: first, second, period, amplitudes, mesh_error, ntst; the
+    end status and message)."""
+    from dataclasses import replace
+
+    from .cycles import REMESH
+
+    keys = ("first", "second", "period", "amplitudes", "mesh_error", "ntst")
+    rec: dict[str, list] = {k: [] for k in keys}
+    steps, d, h = cs.max_steps, direction, cs.h0
+    mesh = problem.proposed_mesh(U[:-1])  # the fold's cycle on a mesh that meets mesh_tol
+    if mesh is not None:
+        u, du = problem.remesh(U[:-1], mesh, d[:-1])
+        U, d = np.append(u, U[-1]), np.append(du, d[-1])  # corrected by the continuation's start
+    while True:
+        sysm = problem.system
+        fs = FoldSystem(problem, second, U[:-1])
+        proposal: dict = {}
+
+        def stop(V, proposal=proposal):
+            mesh = problem.proposed_mesh(V[:-1])
+            if mesh is not None:
+                proposal["mesh"] = mesh
+                return REMESH
+            return None
+
+        scale = np.append(problem.scale(U[:-1], problem.state_scale),
+                          max(np.ptp(second_range), 1e-12) / 20)
+        lo, hi = np.full(U.size, -np.inf), np.full(U.size, np.inf)
+        lo[-1], hi[-1] = second_range
+        if first_range is not None:
+            scale[-2] = max(np.ptp(first_range), 1e-12) / 20
+            lo[-2], hi[-2] = first_range
+        fs.renew_borders(U)
+        br = cont.continue_branch(fs.residual, fs.jacobian, U, direction=d,
+                                  settings=replace(cs, max_steps=steps, h0=min(max(h, cs.h_min), cs.h_max)),
                                   scale=scale, lower=lo, upper=hi, on_point=fs.renew_borders,
-                                  progress=f"fold curve {'up' if sign > 0 else 'down'}"
-                                  if progress else False)
-        ends.append(br)
-    pts = np.concatenate([ends[1].points[::-1], ends[0].points[1:]])
-    n_x = problem.system.n_x
-    amps = np.array([problem.amplitudes(P[:-1]) for P in pts])
-    return FoldCurve(model.name, model.hash, branch.free, second, pts[:, -2].copy(),
-                     pts[:, -1].copy(), pts[:, n_x].copy(), amps, problem.state_names,
-                     (ends[1].status, ends[0].status), (ends[1].message, ends[0].message),
-                     dict(zip(model.param_names, map(float, p), strict=True)))
+                                  stop=stop, progress=progress)
+        if rec["first"]:  # the previous piece's last point, now this piece's first on its mesh
+            for k in keys:
+                rec[k].pop()
+        for P in br.points:
+            u = P[:-1]
+            rec["first"].append(P[-2])
+            rec["second"].append(P[-1])
+            rec["period"].append(P[sysm.n_x])
+            rec["amplitudes"].append(problem.amplitudes(u))
+            rec["mesh_error"].append(problem.mesh_error(u))
+            rec["ntst"].append(sysm.ntst)
+        steps -= len(br) - 1
+        remesh = br.status == "stopped" and br.message == REMESH
+        if not remesh or steps <= 0 or len(br) < 2:
+            status, message = ("max_steps", "") if remesh else (br.status, br.message)
+            return {k: np.array(v) for k, v in rec.items()}, status, message
+        t = br.tangents[-1] * br.scale
+        u, du = problem.remesh(br.points[-1][:-1], proposal["mesh"], t[:-1])
+        U, d, h = np.append(u, br.points[-1][-1]), np.append(du, t[-1]), br.h
