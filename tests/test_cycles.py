@@ -294,8 +294,12 @@ def test_condensed_bordered_solve_equals_the_sparse_lu(compiled, name):
     s = np.exp(rng.uniform(-3, 3, sysm.size))
     J = cont._scale_columns(sysm.jacobian(u, p, u), s)
     row, rhs = rng.standard_normal(sysm.size), rng.standard_normal(sysm.size)
+    from nlgshimmy.analysis.bifurcation import collocation
+
     ref = cont.sparse_bordered_solve(J, row, rhs)
+    before = dict(collocation.CONDENSATION_FALLBACKS)
     z = sysm.bordered_solve(J, row, rhs)
+    assert collocation.CONDENSATION_FALLBACKS == before  # condensed, not the sparse LU
     assert np.max(np.abs(z - ref)) <= 1e-9 * np.max(np.abs(ref))
     M = sparse.vstack([J, sparse.csr_matrix(row[None, :])])
     assert np.max(np.abs(M @ z - rhs)) <= 1e-9 * np.max(np.abs(rhs))
@@ -305,3 +309,5 @@ def test_condensed_bordered_solve_equals_the_sparse_lu(compiled, name):
     J2 = J2.tocsr()
     ref2 = cont.sparse_bordered_solve(J2, row, rhs)
     np.testing.assert_array_equal(sysm.bordered_solve(J2, row, rhs), ref2)
+    key = "not the collocation pattern"
+    assert collocation.CONDENSATION_FALLBACKS[key] == before.get(key, 0) + 1

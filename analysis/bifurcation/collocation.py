@@ -38,6 +38,19 @@ import scipy.sparse as sps
 
 DEFAULT_NTST = 40
 DEFAULT_NCOL = 4
+#: a condensed solve whose residual exceeds this times |J| |z| + |rhs| in some row (an
+#: ill-conditioned interval block) is redone by the sparse LU of the whole matrix
+CONDENSED_RTOL = 1e-8
+#: why bordered solves went to the sparse LU instead of the condensation (reason -> count;
+#: for diagnostics and tests)
+CONDENSATION_FALLBACKS: dict[str, int] = {}
+
+
+def _fallback(reason: str, J, row: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    from .continuation import sparse_bordered_solve
+
+    CONDENSATION_FALLBACKS[reason] = CONDENSATION_FALLBACKS.get(reason, 0) + 1
+    return sparse_bordered_solve(J, row, rhs)
 
 
 class VectorField:
@@ -293,14 +306,14 @@ class CollocationSystem:
         singular."""
         from scipy.sparse import coo_matrix
 
-        from .continuation import sparse_bordered_solve, sparse_solve
+        from .continuation import sparse_solve
 
         N, d, n = self.ntst, self.ncol, self.n
         b, dn, nx = (d + 1) * n, d * n, self.n_x
         J = J.tocsr()
         dest = self._block_index(J) if J.shape == (nx + 1, nx + 2) else None
         if dest is None:
-            return sparse_bordered_solve(J, row, rhs)  # not the collocation pattern
+            return _fallback("not the collocation pattern", J, row, rhs)
         sizes = np.cumsum([0, N * b * b, N * n * n, N * b * 2, nx + 2])
         buf = np.bincount(dest, weights=J.data, minlength=sizes[-1])
         L = buf[:sizes[1]].reshape(N, b, b)  # interval i's rows and columns
@@ -313,7 +326,10 @@ class CollocationSystem:
         # interior unknowns: Ci xint = r_c - Cb x0 - Gc g (Ci: collocation rows x Gauss points)
         Ci, Cb = L[:, :dn, n:], L[:, :dn, :n]
         rhs_loc = np.concatenate([Cb, G[:, :dn, :], rb[:, :dn, None]], axis=2)
-        Z = np.linalg.solve(Ci, rhs_loc)  # [N, dn, n + 3]
+        try:
+            Z = np.linalg.solve(Ci, rhs_loc)  # [N, dn, n + 3]
+        except np.linalg.LinAlgError:  # a singular interval block, not necessarily the matrix
+            return _fallback("singular interval block", J, row, rhs)
         Zb, Zg, Zr = Z[:, :, :n], Z[:, :, n:n + 2], Z[:, :, n + 2]
         Di = L[:, dn:, n:]
         A = L[:, dn:, :n] - Di @ Zb  # [N, n, n]
@@ -338,7 +354,14 @@ class CollocationSystem:
         y = sparse_solve(M, np.concatenate([rr.ravel(), rR]))
         x0, g = y[:m].reshape(N, n), y[m:]
         xint = Zr - np.einsum("iab,ib->ia", Zb, x0) - Zg @ g
-        return np.concatenate([np.concatenate([x0, xint], axis=1).ravel(), g])
+        z = np.concatenate([np.concatenate([x0, xint], axis=1).ravel(), g])
+        # the solution checked on the whole system (a product with J: cheap); an
+        # ill-conditioned interval block that spoilt it sends the system to the sparse LU
+        res = np.append(J @ z, row @ z) - rhs
+        size = abs(J) @ np.abs(z)
+        if not np.all(np.abs(res[:-1]) <= CONDENSED_RTOL * (size + np.abs(rhs[:-1])) + 1e-300):
+            return _fallback("residual above CONDENSED_RTOL", J, row, rhs)
+        return z
 
     def param_column(self, u: np.ndarray, p: np.ndarray, k: int) -> np.ndarray:
         """dG/dp_k [size-1] for any parameter k (zero in continuity and phase rows)."""
