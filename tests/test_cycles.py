@@ -276,8 +276,9 @@ def test_cycles_check_overlays_runs_started_on_the_cycles(tmp_path, capsys):
 def test_condensed_bordered_solve_equals_the_sparse_lu(compiled, name):
     """The collocation Jacobian's bordered system solved by condensation (every interval's
     Gauss-point unknowns eliminated, then the cyclic system of the mesh points) gives the
-    sparse LU's solution on a non-uniform mesh with scaled columns; a matrix of another
-    pattern falls back to the sparse LU."""
+    sparse LU's solution on a non-uniform mesh with scaled columns, with the matrix and its
+    transpose, with two globals and with three (a fold's extended system); a matrix of
+    another pattern falls back to the sparse LU."""
     from scipy import sparse
 
     from nlgshimmy.analysis.bifurcation import continuation as cont
@@ -294,15 +295,29 @@ def test_condensed_bordered_solve_equals_the_sparse_lu(compiled, name):
     s = np.exp(rng.uniform(-3, 3, sysm.size))
     J = cont._scale_columns(sysm.jacobian(u, p, u), s)
     row, rhs = rng.standard_normal(sysm.size), rng.standard_normal(sysm.size)
-    from nlgshimmy.analysis.bifurcation import collocation
+    from nlgshimmy.analysis.bifurcation import condensation
 
     ref = cont.sparse_bordered_solve(J, row, rhs)
-    before = dict(collocation.CONDENSATION_FALLBACKS)
+    before = dict(condensation.CONDENSATION_FALLBACKS)
     z = sysm.bordered_solve(J, row, rhs)
-    assert collocation.CONDENSATION_FALLBACKS == before  # condensed, not the sparse LU
+    assert condensation.CONDENSATION_FALLBACKS == before  # condensed, not the sparse LU
     assert np.max(np.abs(z - ref)) <= 1e-9 * np.max(np.abs(ref))
     M = sparse.vstack([J, sparse.csr_matrix(row[None, :])])
     assert np.max(np.abs(M @ z - rhs)) <= 1e-9 * np.max(np.abs(rhs))
+    # the transposed system, and one more global column and dense row (a fold's system)
+    def close(z, A, b):  # as the sparse LU's solution (both to rounding of a scaled system)
+        ref = cont.sparse_solve(A, b)
+        assert np.max(np.abs(z - ref)) <= 1e-8 * np.max(np.abs(ref))
+
+    close(sysm.bordered_solve(J, row, rhs, trans=True), M.T, rhs)
+    J3 = sparse.bmat([[J, rng.standard_normal((J.shape[0], 1))],
+                      [rng.standard_normal((1, sysm.size)), rng.standard_normal((1, 1))]],
+                     format="csr")
+    row3, rhs3 = rng.standard_normal(sysm.size + 1), rng.standard_normal(sysm.size + 1)
+    M3 = sparse.vstack([J3, sparse.csr_matrix(row3[None, :])])
+    for trans in (False, True):
+        close(sysm.bordered_solve(J3, row3, rhs3, trans=trans), M3.T if trans else M3, rhs3)
+    assert condensation.CONDENSATION_FALLBACKS == before
     # a coupling outside the collocation pattern (interval 0 to interval 2): the sparse LU
     J2 = J.tolil()
     J2[0, 2 * 5 * m.n_states + 7] = 0.5
@@ -310,4 +325,4 @@ def test_condensed_bordered_solve_equals_the_sparse_lu(compiled, name):
     ref2 = cont.sparse_bordered_solve(J2, row, rhs)
     np.testing.assert_array_equal(sysm.bordered_solve(J2, row, rhs), ref2)
     key = "not the collocation pattern"
-    assert collocation.CONDENSATION_FALLBACKS[key] == before.get(key, 0) + 1
+    assert condensation.CONDENSATION_FALLBACKS[key] == before.get(key, 0) + 1

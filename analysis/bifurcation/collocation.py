@@ -38,19 +38,6 @@ import scipy.sparse as sps
 
 DEFAULT_NTST = 40
 DEFAULT_NCOL = 4
-#: a condensed solve whose residual exceeds this times |J| |z| + |rhs| in some row (an
-#: ill-conditioned interval block) is redone by the sparse LU of the whole matrix
-CONDENSED_RTOL = 1e-8
-#: why bordered solves went to the sparse LU instead of the condensation (reason -> count;
-#: for diagnostics and tests)
-CONDENSATION_FALLBACKS: dict[str, int] = {}
-
-
-def _fallback(reason: str, J, row: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    from .continuation import sparse_bordered_solve
-
-    CONDENSATION_FALLBACKS[reason] = CONDENSATION_FALLBACKS.get(reason, 0) + 1
-    return sparse_bordered_solve(J, row, rhs)
 
 
 class VectorField:
@@ -179,7 +166,6 @@ class CollocationSystem:
                                 / math.factorial(self.ncol + 1))
         self.n_x = self.ntst * (self.ncol + 1) * self.n
         self.size = self.n_x + 2
-        self._pattern = None  # (key, entry -> block index) of the last Jacobian pattern solved
         self._build()
 
     # --- layout -----------------------------------------------------------------------
@@ -266,102 +252,13 @@ class CollocationSystem:
                                self._phase_weights(ref).ravel()])
         return sps.csc_matrix((data, (self._rows, self._cols)), shape=(self.n_x + 1, self.size))
 
-    def _block_index(self, J) -> np.ndarray | None:
-        """Where each stored entry of the CSR matrix J goes in the condensation's blocks (the
-        flat concatenation of L [N, b, b], E [N, n, n], G [N, b, 2] and the phase row), or
-        None if J has an entry outside the collocation pattern. Cached for J's pattern (the
-        continuation's Jacobians on one mesh share it)."""
-        key = hash((J.indptr.tobytes(), J.indices.tobytes()))
-        if self._pattern is not None and self._pattern[0] == key:
-            return self._pattern[1]
-        N, d, n = self.ntst, self.ncol, self.n
-        b, dn, nx = (d + 1) * n, d * n, self.n_x
-        r = np.repeat(np.arange(J.shape[0]), np.diff(J.indptr))
-        c = J.indices.astype(np.int64)
-        ri, rl, ci, cl = r // b, r % b, c // b, c % b
-        block = r < nx
-        own = block & (c < nx) & (ci == ri)
-        nxt = block & (c < nx) & (ci == (ri + 1) % N) & (cl < n) & (rl >= dn)
-        glob = block & (c >= nx)
-        phase = ~block
-        dest = np.full(r.size, -1, dtype=np.int64)
-        o_e, o_g = N * b * b, N * b * b + N * n * n
-        o_r = o_g + N * b * 2
-        dest[own] = (ri[own] * b + rl[own]) * b + cl[own]
-        dest[nxt] = o_e + (ri[nxt] * n + rl[nxt] - dn) * n + cl[nxt]
-        dest[glob] = o_g + (ri[glob] * b + rl[glob]) * 2 + c[glob] - nx
-        dest[phase] = o_r + c[phase]
-        dest = None if np.any(dest < 0) else dest
-        self._pattern = (key, dest)
-        return dest
+    def bordered_solve(self, J, row: np.ndarray, rhs: np.ndarray, trans: bool = False) -> np.ndarray:
+        """Solve [J; row^T] z = rhs (or its transpose) for a Jacobian J of these equations with
+        k globals and k - 1 dense rows (columns possibly scaled) by condensation
+        (:mod:`.condensation`; the sparse LU where that fails). LinAlgError if singular."""
+        from .condensation import bordered_solve
 
-    def bordered_solve(self, J, row: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-        """Solve [J; row^T] z = rhs for a Jacobian J [size-1, size] of these equations (its
-        columns may be scaled) by condensation, as AUTO does: the Gauss-point unknowns of
-        every interval are eliminated with a dense LU of that interval's collocation block,
-        which leaves the mesh-point values, T and q in a cyclic block-bidiagonal system of
-        ntst n + 2 unknowns (sparse LU with pivoting). The same solution as the sparse LU of
-        the whole matrix (to rounding), at a fraction of its cost (nonlinear9, ntst 40: a
-        tenth). A J of another pattern goes to the generic sparse solve. LinAlgError if
-        singular."""
-        from scipy.sparse import coo_matrix
-
-        from .continuation import sparse_solve
-
-        N, d, n = self.ntst, self.ncol, self.n
-        b, dn, nx = (d + 1) * n, d * n, self.n_x
-        J = J.tocsr()
-        dest = self._block_index(J) if J.shape == (nx + 1, nx + 2) else None
-        if dest is None:
-            return _fallback("not the collocation pattern", J, row, rhs)
-        sizes = np.cumsum([0, N * b * b, N * n * n, N * b * 2, nx + 2])
-        buf = np.bincount(dest, weights=J.data, minlength=sizes[-1])
-        L = buf[:sizes[1]].reshape(N, b, b)  # interval i's rows and columns
-        E = buf[sizes[1]:sizes[2]].reshape(N, n, n)  # its continuity rows at x0_{i+1}
-        G = buf[sizes[2]:sizes[3]].reshape(N, b, 2)  # its rows at the T and q columns
-        R = np.stack([buf[sizes[3]:], row])  # the dense rows: the phase condition (J's last), row
-        rhs = np.asarray(rhs, dtype=float)
-        rb = rhs[:nx].reshape(N, b)
-        Rx = R[:, :nx].reshape(2, N, b)
-        # interior unknowns: Ci xint = r_c - Cb x0 - Gc g (Ci: collocation rows x Gauss points)
-        Ci, Cb = L[:, :dn, n:], L[:, :dn, :n]
-        rhs_loc = np.concatenate([Cb, G[:, :dn, :], rb[:, :dn, None]], axis=2)
-        try:
-            Z = np.linalg.solve(Ci, rhs_loc)  # [N, dn, n + 3]
-        except np.linalg.LinAlgError:  # a singular interval block, not necessarily the matrix
-            return _fallback("singular interval block", J, row, rhs)
-        Zb, Zg, Zr = Z[:, :, :n], Z[:, :, n:n + 2], Z[:, :, n + 2]
-        Di = L[:, dn:, n:]
-        A = L[:, dn:, :n] - Di @ Zb  # [N, n, n]
-        Gr = G[:, dn:, :] - Di @ Zg  # [N, n, 2]
-        rr = rb[:, dn:] - np.einsum("iab,ib->ia", Di, Zr)
-        Rint = Rx[:, :, n:]  # [2, N, dn]
-        Rr0 = Rx[:, :, :n] - np.einsum("kia,iab->kib", Rint, Zb)  # [2, N, n]
-        Rrg = R[:, nx:] - np.einsum("kia,iag->kg", Rint, Zg)
-        rR = rhs[nx:] - np.einsum("kia,ia->k", Rint, Zr)
-        # the reduced system in (x0_0, ..., x0_{N-1}, T, q): row block i holds A_i at x0_i,
-        # E_i at x0_{i+1} (cyclic) and Gr_i at (T, q); then the two dense rows
-        m = N * n
-        i, a, k = np.meshgrid(np.arange(N), np.arange(n), np.arange(n), indexing="ij")
-        ig, ag, g2 = np.meshgrid(np.arange(N), np.arange(n), np.arange(2), indexing="ij")
-        rows = np.concatenate([(i * n + a).ravel(), (i * n + a).ravel(), (ig * n + ag).ravel(),
-                               np.repeat([m, m + 1], m + 2)])
-        cols = np.concatenate([(i * n + k).ravel(), ((i + 1) % N * n + k).ravel(),
-                               (m + g2).ravel(), np.tile(np.arange(m + 2), 2)])
-        vals = np.concatenate([A.ravel(), E.ravel(), Gr.ravel(),
-                               np.concatenate([Rr0.reshape(2, m), Rrg], axis=1).ravel()])
-        M = coo_matrix((vals, (rows, cols)), shape=(m + 2, m + 2))
-        y = sparse_solve(M, np.concatenate([rr.ravel(), rR]))
-        x0, g = y[:m].reshape(N, n), y[m:]
-        xint = Zr - np.einsum("iab,ib->ia", Zb, x0) - Zg @ g
-        z = np.concatenate([np.concatenate([x0, xint], axis=1).ravel(), g])
-        # the solution checked on the whole system (a product with J: cheap); an
-        # ill-conditioned interval block that spoilt it sends the system to the sparse LU
-        res = np.append(J @ z, row @ z) - rhs
-        size = abs(J) @ np.abs(z)
-        if not np.all(np.abs(res[:-1]) <= CONDENSED_RTOL * (size + np.abs(rhs[:-1])) + 1e-300):
-            return _fallback("residual above CONDENSED_RTOL", J, row, rhs)
-        return z
+        return bordered_solve(self, J, row, rhs, trans)
 
     def param_column(self, u: np.ndarray, p: np.ndarray, k: int) -> np.ndarray:
         """dG/dp_k [size-1] for any parameter k (zero in continuity and phase rows)."""

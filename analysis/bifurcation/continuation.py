@@ -71,6 +71,10 @@ class StructuredJacobian:
     def toarray(self) -> np.ndarray:
         return self.matrix.toarray()
 
+    def __getitem__(self, key):
+        """A slice of the matrix (plain sparse: a slice has another structure)."""
+        return self.matrix[key]
+
 
 def _as_jacobian(J):
     """A dense float array, or a scipy.sparse matrix kept sparse (CSR)."""

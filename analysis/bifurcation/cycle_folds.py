@@ -58,13 +58,16 @@ class FoldSystem:
         return self.problem.system.jacobian(u, p, self.problem.ref)[:, :-1].tocsc()  # (x, T)
 
     def _bordered(self, A: sps.csc_matrix):
-        M = sps.bmat([[A, sps.csc_matrix(self.b[:, None])],
-                      [sps.csr_matrix(self.c[None, :]), None]], format="csc")
-        lu = spla.splu(M)
-        rhs = np.zeros(M.shape[0])
+        """(v, w, g) of [A b; c^T 0]: its columns x, T and b are a collocation Jacobian with
+        two globals, solved with its transpose by one condensed factorization."""
+        from .condensation import solver
+
+        solve = solver(self.problem.system, sps.hstack([A, sps.csc_matrix(self.b[:, None])]),
+                       np.append(self.c, 0.0))
+        rhs = np.zeros(A.shape[0] + 1)
         rhs[-1] = 1.0
-        vg = lu.solve(rhs)
-        wg = lu.solve(rhs, trans="T")
+        vg = solve(rhs)
+        wg = solve(rhs, trans=True)
         return vg[:-1], wg[:-1], float(vg[-1])
 
     def residual(self, U: np.ndarray) -> np.ndarray:
@@ -85,7 +88,8 @@ class FoldSystem:
         grad_2 = -float(w @ (sysm.param_column(u + h * vt, p, self.i2)
                              - sysm.param_column(u - h * vt, p, self.i2))) / (2 * h)
         top = sps.hstack([J, sps.csc_matrix(col2[:, None])])
-        return sps.vstack([top, sps.csr_matrix(np.append(grad_u, grad_2)[None, :])]).tocsc()
+        M = sps.vstack([top, sps.csr_matrix(np.append(grad_u, grad_2)[None, :])]).tocsr()
+        return cont.StructuredJacobian(M, sysm.bordered_solve)  # globals T, q, p2
 
     def renew_borders(self, U: np.ndarray) -> None:
         """Reference cycle and borders b, c moved to the accepted point U."""
