@@ -31,6 +31,9 @@ from . import continuation as cont
 from .cycle_result import CycleBranch, SpecialPoint
 from .cycles import CycleError, CycleProblem, CycleSettings
 
+#: meshes tried for a fold curve's point whose equidistributed mesh misses mesh_tol
+REMESH_TRIES = 3
+
 
 class FoldSystem:
     """The LPC extended system of a :class:`CycleProblem` with second parameter ``second``."""
@@ -242,8 +245,7 @@ def _adaptive_fold_direction(problem: CycleProblem, second: str, U: np.ndarray,
     steps, d, h = cs.max_steps, direction, cs.h0
     mesh = problem.proposed_mesh(U[:-1])  # the fold's cycle on a mesh that meets mesh_tol
     if mesh is not None:
-        u, du = problem.remesh(U[:-1], mesh, d[:-1])
-        U, d = np.append(u, U[-1]), np.append(du, d[-1])  # corrected by the continuation's start
+        U, d = _remeshed_start(problem, second, U, d, mesh, cs)
     while True:
         sysm = problem.system
         fs = FoldSystem(problem, second, U[:-1])
@@ -284,6 +286,33 @@ def _adaptive_fold_direction(problem: CycleProblem, second: str, U: np.ndarray,
         if not remesh or steps <= 0 or len(br) < 2:
             status, message = ("max_steps", "") if remesh else (br.status, br.message)
             return {k: np.array(v) for k, v in rec.items()}, status, message
-        t = br.tangents[-1] * br.scale
-        u, du = problem.remesh(br.points[-1][:-1], proposal["mesh"], t[:-1])
-        U, d, h = np.append(u, br.points[-1][-1]), np.append(du, t[-1]), br.h
+        U, d = _remeshed_start(problem, second, br.points[-1], br.tangents[-1] * br.scale,
+                               proposal["mesh"], cs)
+        h = br.h
+
+
+def _remeshed_start(problem: CycleProblem, second: str, U: np.ndarray, d: np.ndarray,
+                    mesh: np.ndarray, cs, tries: int = REMESH_TRIES):
+    """U (cycle unknowns and the second parameter) and the direction d moved to ``mesh`` and
+    corrected onto the fold there; where the corrected fold still misses ``mesh_tol`` (the
+    equidistribution's predicted error is not reached), moved again to an equidistributed
+    mesh of 1.5x the intervals, up to ``tries`` meshes. An uncorrected point is left to the
+    continuation's own start correction."""
+    import math
+
+    st = problem.settings
+    for _ in range(tries):
+        u, du = problem.remesh(U[:-1], mesh, d[:-1])
+        U, d = np.append(u, U[-1]), np.append(du, d[-1])
+        fs = FoldSystem(problem, second, U[:-1])
+        b = d / np.linalg.norm(d)
+        res = cont.newton(fs.residual, fs.jacobian, U, cs.tol, 2 * cs.max_iter,
+                          border=(b, float(b @ U)))
+        if not res.converged:
+            return U, d
+        U = res.u
+        n_next = math.ceil(1.5 * problem.system.ntst)
+        if problem.mesh_error(U[:-1]) <= st.mesh_tol or n_next > st.ntst_max:
+            return U, d
+        mesh, _ = problem.system.equidistribute(U[:-1], problem.error_scale(U[:-1]), ntst=n_next)
+    return U, d
