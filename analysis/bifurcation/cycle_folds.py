@@ -20,6 +20,7 @@ branch.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -284,7 +285,10 @@ def _adaptive_fold_direction(problem: CycleProblem, second: str, U: np.ndarray,
         steps -= len(br) - 1
         remesh = br.status == "stopped" and br.message == REMESH
         if not remesh or steps <= 0 or len(br) < 2:
-            status, message = ("max_steps", "") if remesh else (br.status, br.message)
+            status, message = br.status, br.message
+            if remesh:  # out of steps, or a new mesh that did not hold for one step
+                status, message = ("max_steps", "") if steps <= 0 else (
+                    "stopped", "the mesh error estimate exceeds mesh_tol again right after a new mesh")
             return {k: np.array(v) for k, v in rec.items()}, status, message
         U, d = _remeshed_start(problem, second, br.points[-1], br.tangents[-1] * br.scale,
                                proposal["mesh"], cs)
@@ -298,8 +302,6 @@ def _remeshed_start(problem: CycleProblem, second: str, U: np.ndarray, d: np.nda
     equidistribution's predicted error is not reached), moved again to an equidistributed
     mesh of 1.5x the intervals, up to ``tries`` meshes. An uncorrected point is left to the
     continuation's own start correction."""
-    import math
-
     st = problem.settings
     for _ in range(tries):
         u, du = problem.remesh(U[:-1], mesh, d[:-1])
