@@ -121,9 +121,17 @@ def add_memory_arg(parser: argparse.ArgumentParser, what: str) -> None:
                              f"{DEFAULT_MAX_MEMORY_MB:g})")
 
 
-def add_progress_arg(parser: argparse.ArgumentParser) -> None:
-    """``--no-progress``: no progress bar (a command draws one on a terminal only)."""
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar (shown on a terminal)")
+def add_progress_arg(parser: argparse.ArgumentParser,
+                     help: str = "no progress bar (shown on a terminal)") -> None:
+    """``--no-progress``: no progress bar."""
+    parser.add_argument("--no-progress", action="store_true", help=help)
+
+
+def progress_wanted(args: argparse.Namespace) -> bool:
+    """A progress bar on a terminal (stderr), unless ``--no-progress``."""
+    import sys
+
+    return sys.stderr.isatty() and not args.no_progress
 
 
 def check_workers(workers: int, option: str = "--workers") -> None:

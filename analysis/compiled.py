@@ -23,8 +23,11 @@ class LibraryError(RuntimeError):
     """The compiled library is missing, corrupted or does not match its manifest."""
 
 
-class _Call:
-    """One CasADi function bound to preallocated input/output arrays."""
+class BufferedCall:
+    """A CasADi function (e.g. a ``map`` of one over m points) bound to preallocated flat
+    input and output arrays through its buffer: a call copies the inputs in (flattened) and
+    returns the first output's flat array, reused by the next call (copy to keep it). No DM
+    objects: their conversion to numpy goes through a Python list of every value."""
 
     def __init__(self, fun: ca.Function):
         self.fun = fun  # keep a reference: the buffer must not outlive the Function
@@ -39,7 +42,7 @@ class _Call:
 
     def __call__(self, *inputs) -> np.ndarray:
         for a, v in zip(self.args, inputs, strict=False):
-            a[:] = v
+            a[:] = np.ravel(v)
         self.trigger()
         return self.res[0]
 
@@ -80,7 +83,7 @@ class CompiledModel:
                                f"written by an older version); run `nlgshimmy regenerate --model "
                                f"{self.name}`, which rewrites it from the equations")
         self._funs = {name: ca.external(name, str(self.library_path)) for name in entry.functions}
-        self._calls = {name: _Call(self._funs[name]) for name in entry.functions if name != "dae"}
+        self._calls = {name: BufferedCall(self._funs[name]) for name in entry.functions if name != "dae"}
         self.n_states = len(self.state_names)
         self.n_params = len(self.param_names)
         self._run_library: Path | None = None

@@ -52,6 +52,7 @@ from ..cli import (
     add_progress_arg,
     check_workers,
     params_from_args,
+    progress_wanted,
 )
 from .linear import _add_sweep_args, _sweep, parse_interval
 
@@ -70,7 +71,7 @@ def _cmd_hopf(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     res = hopf_analysis(model, values, kw["along"], kw["locate"], kw["p"], kw.get("locate_range"),
                         curves=not args.points_only, n_bracket=kw["n_bracket"], rtol=kw["rtol"],
-                        neutral_tol=kw["neutral_tol"], settings=settings, progress=_progress_wanted(args))
+                        neutral_tol=kw["neutral_tol"], settings=settings, progress=progress_wanted(args))
     dt = time.perf_counter() - t0
     out = Path(args.out)
     path = res.save(out)
@@ -146,7 +147,7 @@ def _cmd_cycles(args: argparse.Namespace) -> int:
     try:
         br = cycle_branch(model, p, args.free, start=args.start, lower=lo, upper=hi,
                           direction=1.0 if args.direction == "up" else -1.0, settings=settings,
-                          progress=f"cycles in {args.free}" if _progress_wanted(args) else False)
+                          progress=f"cycles in {args.free}" if progress_wanted(args) else False)
     except CycleError as exc:
         print(f"nlgshimmy cycles: error: {exc}", file=sys.stderr)
         return 1
@@ -239,11 +240,6 @@ def check_map_matches(smap, model, p, path: str) -> None:
                          f"{'; ...' if len(differ) > 4 else ''}): give the atlas the map's --params/--set")
 
 
-def _progress_wanted(args: argparse.Namespace) -> bool:
-    """A progress bar on a terminal, unless --no-progress."""
-    return sys.stderr.isatty() and not args.no_progress
-
-
 def _cmd_atlas(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -289,7 +285,7 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     atlas = stability_atlas(model, p, v_range, fz_range, n_slices=args.slices,
                             workers=args.workers, shimmy_map=smap, references=refs,
-                            progress=_progress_wanted(args), hopf_scan=args.hopf_scan,
+                            progress=progress_wanted(args), hopf_scan=args.hopf_scan,
                             probes=args.probes, verify=args.verify)
     dt = time.perf_counter() - t0
     atlas.save(out / "atlas.nc")

@@ -15,6 +15,7 @@ from ..cli import (
     add_memory_arg,
     add_param_args,
     add_parser,
+    add_progress_arg,
     check_workers,
     interrupt_exit_code,
     output_folder,
@@ -588,7 +589,7 @@ def register(sub) -> None:
     p.add_argument("--max-memory", type=float, default=DEFAULT_MAX_MEMORY_MB, metavar="MB",
                    help=f"refuse a run whose history (1 kHz samples x (time, states, outputs) x 8 B) "
                         f"would exceed this [MB] (default {DEFAULT_MAX_MEMORY_MB:g})")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar on long runs")
+    add_progress_arg(p, "no progress bar on long runs")
     p.add_argument("--out", required=True, help="output folder")
     _add_starts_arg(p, "run as well (history.png overlays every run; metrics.json lists each start's "
                        "outcome and the distinct attractors; the history file is the --psi0 run's)")
@@ -607,7 +608,7 @@ def register(sub) -> None:
     p.add_argument("--dask", action="store_true", help="run on a local dask cluster of --workers")
     p.add_argument("--timeout", type=float, default=10.0, help="scheduler connect timeout [s]")
     p.add_argument("--chunk-size", type=int, default=None, help="points per task (default: auto)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_progress_arg(p, "no progress bar")
     p.add_argument("--no-plot", action="store_true", help="skip amplitudes.png")
     add_memory_arg(p, "a map")
     p.add_argument("--out", required=True, help="output folder (map.nc; rerun to resume)")
@@ -626,6 +627,6 @@ def register(sub) -> None:
     _add_start_arg(p)
     _add_starts_arg(p, "run at every point of the case maps (the recommended set "
                        "psi0=0.01,0.05,0.2 delta0=0.01 makes 5 runs per point)", "the paper's psi0 = 0.02")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_progress_arg(p, "no progress bars")
     add_param_args(p)
     p.set_defaults(func=_cmd_reproduce)

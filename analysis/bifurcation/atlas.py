@@ -235,7 +235,7 @@ def _hopf_branch(model, q: np.ndarray, crossing, v_bounds: tuple[float, float],
 
 def _probe(model, q: np.ndarray, v: float, v_bounds: tuple[float, float],
            settings: CycleSettings, branches: list[CycleBranch], notes: list[str],
-           outcomes: list | None = None) -> None:
+           outcomes: list) -> None:
     """Settled runs from large disturbances at V = v (``outcomes``: those runs, from
     :func:`_probe_runs`); a cycle no branch holds starts two new branches (up and down in
     V) from the run."""
@@ -246,7 +246,7 @@ def _probe(model, q: np.ndarray, v: float, v_bounds: tuple[float, float],
     qv = q.copy()
     qv[model.param_names.index("V")] = v
     seen: list = []
-    for out in outcomes if outcomes is not None else _probe_runs(model, q, [v])[0]:
+    for out in outcomes:
         if any(abs(out.psi_amp - o.psi_amp) <= SAME_CYCLE_RTOL * max(out.psi_amp, o.psi_amp)
                for o in seen):
             continue  # the same cycle as an earlier start's
@@ -709,7 +709,9 @@ def _fold_curves(model, lpcs: list, v_range, fz_range, notes: list[str]) -> list
     window's edges or :data:`FOLD_MAX_STEPS` steps; an end inside the window is a note with
     its reason. A curve lying wholly on another is dropped (:func:`_drop_covered`)."""
     from .cycle_folds import fold_curve
+    from .cycles import CycleSettings
 
+    tol = CycleSettings().mesh_tol  # fold_curve's (its settings' default)
     folds: list[dict] = []
     for br, s, f in lpcs:
         if not v_range[0] <= s.parameter <= v_range[1]:
@@ -723,9 +725,6 @@ def _fold_curves(model, lpcs: list, v_range, fz_range, notes: list[str]) -> list
                "status": list(fc.status), "mode": cycle_mode(ps, de),
                "start": [float(s.parameter), f], "ends": [],
                "mesh_error": fc.mesh_error.tolist(), "ntst": fc.ntst.tolist()}
-        from .cycles import CycleSettings
-
-        tol = CycleSettings().mesh_tol
         if fc.max_mesh_error > FOLD_MESH_SLACK * tol:
             k = int(np.argmax(fc.mesh_error))
             notes.append(f"fold curve ({rec['mode']}) from the LPC at V = {s.parameter:.4g} m/s, "

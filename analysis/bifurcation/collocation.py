@@ -64,10 +64,17 @@ class VectorField:
         self.n_params = self._f.size1_in(1)
         self._maps: dict = {}
 
-    def _mapped(self, fun: ca.Function, m: int) -> _Call:
+    def _mapped(self, fun: ca.Function, m: int):
+        """``fun`` over m points (p shared by all), through its buffer: a fresh flat output,
+        column-major, i.e. point by point."""
+        from ..compiled import BufferedCall
+
         key = (fun.name(), m)
-        if key not in self._maps:  # p shared by all points
-            self._maps[key] = _Call(fun.map(m, [False, True], [False]))
+        if key not in self._maps:
+            if fun.nnz_out(0) != fun.numel_out(0):
+                raise ValueError(f"{fun.name()}: a sparse output cannot be read as a dense array")
+            call = BufferedCall(fun.map(m, [False, True], [False]))
+            self._maps[key] = lambda *inputs, call=call: call(*inputs).copy()
         return self._maps[key]
 
     def values(self, X: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -85,30 +92,6 @@ class VectorField:
         """d f / d p_k at the points X [m, n] -> [m, n]."""
         m, n = X.shape
         return self._mapped(self._fp, m)(X, p).reshape(m, self.n_params, n)[:, k, :]
-
-
-class _Call:
-    """A mapped CasADi function evaluated through its buffer: inputs copied into and the
-    output read from preallocated flat arrays (column-major, i.e. point by point), without
-    the DM conversions of a plain call (a Python list per output, 2.8 s of a 15 s atlas)."""
-
-    def __init__(self, fun: ca.Function):
-        self.fun = fun  # the buffer must not outlive the Function
-        self.args = [np.zeros(fun.nnz_in(i)) for i in range(fun.n_in())]
-        self.res = np.zeros(fun.nnz_out(0))
-        if fun.nnz_out(0) != fun.numel_out(0):
-            raise ValueError(f"{fun.name()}: a sparse output cannot be read as a dense array")
-        self.buf, self.trigger = fun.buffer()
-        for i, a in enumerate(self.args):
-            self.buf.set_arg(i, memoryview(a))
-        self.buf.set_res(0, memoryview(self.res))
-
-    def __call__(self, *inputs) -> np.ndarray:
-        """The output as a fresh flat array (the buffer is reused by the next call)."""
-        for a, v in zip(self.args, inputs, strict=True):
-            a[:] = np.ravel(v)
-        self.trigger()
-        return self.res.copy()
 
 
 def _lagrange_tables(ncol: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

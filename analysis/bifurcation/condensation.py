@@ -196,6 +196,8 @@ def solver(sysm, J, row: np.ndarray):
     """``solve(rhs, trans=False)`` for [J; row^T] (its transpose with ``trans``): by one
     condensed factorization, or where that fails by one sparse LU of the whole matrix
     (module docstring). LinAlgError if singular."""
+    from .continuation import bordered_matrix
+
     lu = factor(sysm, J, row)
     whole = []
 
@@ -206,9 +208,8 @@ def solver(sysm, J, row: np.ndarray):
             except NotCondensable as exc:
                 _fallback(str(exc))
         if not whole:
-            M = sps.vstack([J, sps.csr_matrix(np.asarray(row, dtype=float)[None, :])]).tocsc()
             try:
-                whole.append(spla.splu(M, permc_spec="MMD_AT_PLUS_A"))
+                whole.append(spla.splu(bordered_matrix(J, row), permc_spec="MMD_AT_PLUS_A"))
             except RuntimeError:  # "Factor is exactly singular"
                 raise np.linalg.LinAlgError("singular bordered matrix") from None
         z = whole[0].solve(np.asarray(rhs, dtype=float), trans="T" if trans else "N")

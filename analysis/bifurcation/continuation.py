@@ -117,11 +117,16 @@ def sparse_solve(A, rhs: np.ndarray) -> np.ndarray:
     return np.asarray(z, dtype=float)
 
 
-def sparse_bordered_solve(J, row: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Solve [J; row^T] z = rhs for a scipy.sparse J; LinAlgError if singular."""
+def bordered_matrix(J, row: np.ndarray):
+    """[J; row^T] for a scipy.sparse J (CSC)."""
     from scipy.sparse import csr_matrix, vstack
 
-    return sparse_solve(vstack([J, csr_matrix(row[None, :])]), rhs)
+    return vstack([J, csr_matrix(np.asarray(row, dtype=float)[None, :])]).tocsc()
+
+
+def sparse_bordered_solve(J, row: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve [J; row^T] z = rhs for a scipy.sparse J; LinAlgError if singular."""
+    return sparse_solve(bordered_matrix(J, row), rhs)
 
 
 def _bordered_solve(J, row: np.ndarray, rhs: np.ndarray) -> np.ndarray:

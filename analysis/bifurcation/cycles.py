@@ -562,8 +562,7 @@ def _insert_stability_changes(problem: CycleProblem, pts: list, syss: list, mus:
     """Where a step's two cycles differ in stability (a multiplier certainly outside the
     unit circle at one end only, neither end uncertain) and no LPC, PD or NS is located
     between them (e.g. a real multiplier through +1 at a branch point of cycles), bisect
-    the step
-    (:data:`STABILITY_BISECTIONS` times, cycles corrected at fixed parameter) and insert the
+    the step (:data:`STABILITY_BISECTIONS` times, cycles corrected at fixed parameter) and insert the
     last cycle of the first end's stability: the branch then holds its stable cycles to
     within 1/2^k of the step. Lists are changed in place, ``located`` indices shifted."""
     tol = problem.settings.multiplier_tol
