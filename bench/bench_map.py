@@ -12,7 +12,8 @@ recommended psi0=0.01,0.05,0.2 delta0=0.01), serial, in the same process: runs p
 the time ratio and the ratio of integrator steps (deterministic), and the multistable points
 found. SIMD lanes: the sub-grid's runs one by one (``simulate``) and in lanes
 (``simulate_many``, what maps use) in the same process, interleaved ``--repeat`` times: the
-time ratio, the lane width and vector unit, and whether every run is identical; and, under
+time ratio, the lane width and vector unit, whether every run is identical and the minor page
+faults per run in lanes (getrusage: a count that moves little with the load); and, under
 callgrind (``bench/instructions.py``, skipped without valgrind or with ``--skip-instructions``),
 the instructions of a 4 x 4 grid's runs in lanes (valgrind hides AVX-512: the x86-64-v3
 library, 4 lanes), a count that does not move with the machine's load.
@@ -24,6 +25,7 @@ Usage: ``python bench/bench_map.py [--model coulomb9] [--n 50] [--n-per-run 10]
 from __future__ import annotations
 
 import argparse
+import resource
 import sys
 import time
 from pathlib import Path
@@ -93,12 +95,14 @@ def lanes_vs_scalar(model, n: int, repeat: int) -> None:
     P = np.array([model.param_vector(V=v, Fz=f) for v in np.linspace(*V_RANGE, n)
                   for f in np.linspace(*FZ_RANGE, n)])
     sim = SimulationOptions()
-    ts, tb = [], []
+    ts, tb, faults = [], [], []
     for _ in range(repeat):
         t0 = time.perf_counter()
         one = [simulate(model, p, sim) for p in P]
         t1 = time.perf_counter()
+        f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
         many = simulate_many(model, P, sim)
+        faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)
         t2 = time.perf_counter()
         ts.append(t1 - t0)
         tb.append(t2 - t1)
@@ -108,7 +112,8 @@ def lanes_vs_scalar(model, n: int, repeat: int) -> None:
     lanes = batch_lanes(model)
     print(f"LANES {model.name} {n}x{n}, {lanes} lanes ({vector_unit(lanes)}): one by one "
           f"{min(ts):.2f} s, in lanes {min(tb):.2f} s (min of {repeat}); x{min(ts) / min(tb):.2f}; "
-          f"{same} of {n * n} runs identical; {f} f evaluations, {stiff:.1%} of steps stiff")
+          f"{same} of {n * n} runs identical; {f} f evaluations, {stiff:.1%} of steps stiff; "
+          f"{min(faults) / (n * n):.0f} page faults per run in lanes (fresh memory the kernel zeroes)")
 
 
 def lane_instructions(model) -> None:

@@ -182,9 +182,11 @@ class _Buffers:
             if c <= self.cap:
                 extrema[i] = (self.ext_t[e, :c].copy(), self.ext_x[e, :c].copy())
         counters = {name: int(getattr(r, name)) for name in COUNTER_NAMES}
-        return DriverResult(self.ts[:done].copy(), self.xs[:done].T.copy(),
-                            self.ys[:done, :self.ny].T.copy(), STATUSES[r.status], REASONS[r.reason],
-                            int(r.which), float(r.value), float(r.t_stop), counters, extrema)
+        # views, not copies: a map's runs write ~1.2 MB of samples each, and copying them (to
+        # fresh pages) cost ~1/3 of the page faults of simulate_many (bench/bench_map.py)
+        return DriverResult(self.ts[:done], self.xs[:done].T, self.ys[:done, :self.ny].T,
+                            STATUSES[r.status], REASONS[r.reason], int(r.which), float(r.value),
+                            float(r.t_stop), counters, extrema)
 
 
 def run(model, p: np.ndarray, x0: np.ndarray, s: DriverSettings, inputs=None) -> DriverResult:
