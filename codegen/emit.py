@@ -100,7 +100,7 @@ _LANE = {
 def emit_function(fun: ca.Function, name: str, lanes: bool = False) -> str:
     """C text of ``fun`` (an SX function) as ``int name(inputs..., outputs...)``.
 
-    ``lanes``: instead ``void name(inputs..., outputs..., int *bad)`` over NLG_LANES points at
+    ``lanes``: instead ``void name(inputs..., outputs..., nlg_int *bad)`` over NLG_LANES points at
     once, every input and output laid out point-minor (element i of lane l at [i NLG_LANES + l]),
     one loop the compiler vectorizes (``#pragma omp simd``); the lane kernels give the scalar
     function's bits and set ``bad[l]`` where the scalar one would call libm."""
@@ -171,14 +171,15 @@ def emit_function(fun: ca.Function, name: str, lanes: bool = False) -> str:
     if not lanes:
         head = f"int {name}({', '.join(params)}) {{"
         return "\n".join([head, *lines, "  return 0;", "}"]) + "\n"
-    head = f"void {name}({', '.join([*params, 'int *restrict bad_out'])}) {{"
-    loop = ["#pragma omp simd", "  for (int l = 0; l < NLG_LANES; l++) {", "  int bad = 0;"]
+    head = f"void {name}({', '.join([*params, 'nlg_int *restrict bad_out'])}) {{"
+    loop = ["#pragma omp simd", "  for (int l = 0; l < NLG_LANES; l++) {", "  nlg_int bad = 0;"]
     return "\n".join([head, *loop, *lines, "  bad_out[l] = bad;", "  }", "}"]) + "\n"
 
 
 def emitted_source(fun: ca.Function, name: str, kernels: str) -> tuple[str, bool]:
     """(C file text, whether ``fun`` was emitted): the kernels, the function and its lane
-    variant ``<name>_lanes`` (with ``<name>_lanes_n``, its NLG_LANES), or, when ``fun`` has an
+    variant ``<name>_lanes`` (with ``<name>_lanes_n``, its NLG_LANES, and
+    ``<name>_lanes_int_bytes``, the size of its flags' nlg_int), or, when ``fun`` has an
     operation without C here, stubs of the same names (the scalar one returns 1)."""
     args = ", ".join([f"const double *a{i}" for i in range(fun.n_in())]
                      + [f"double *r{i}" for i in range(fun.n_out())])
@@ -187,7 +188,8 @@ def emitted_source(fun: ca.Function, name: str, kernels: str) -> tuple[str, bool
         ok = True
     except EmitError:
         body = (f"int {name}({args}) {{ return 1; }}\n"
-                f"void {name}_lanes({args}, int *bad) {{ (void)bad; }}\n")
+                f"void {name}_lanes({args}, nlg_int *bad) {{ (void)bad; }}\n")
         ok = False
     return (f"{kernels}\n{body}\nconst int {name}_emitted = {int(ok)};\n"
-            f"const int {name}_lanes_n = NLG_LANES;\n"), ok
+            f"const int {name}_lanes_n = NLG_LANES;\n"
+            f"const int {name}_lanes_int_bytes = (int)sizeof(nlg_int);\n"), ok

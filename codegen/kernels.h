@@ -24,16 +24,27 @@
 #include <string.h>
 
 /* points per call of the lane right-hand side (codegen/emit.py), from the target's vector unit:
- * AVX-512 8 doubles, AVX2 4, else 1 (SSE2's 2 lanes measured slower than the scalar f); the
- * run driver includes this header for the same number */
+ * 8 with AVX-512 or AVX2, else 1 (SSE2's 2 lanes measured slower than the scalar f); the run
+ * driver includes this header for the same number.
+ *
+ * nlg_int: the integer type of the lane loop's values (quadrants, exponent bits, flags). gcc
+ * sizes its vectors by the narrowest type in a loop, and the loop has NLG_LANES iterations:
+ * with AVX-512 every such value must be 64-bit (AVX-512DQ converts doubles to 64-bit integers),
+ * else 16 int32 fill a 64-byte vector, the loop is too short for it, and gcc falls back to
+ * 32-byte vectors (coulomb9: 38 ns a point against 25.5 ns in 64-byte vectors, the same bits);
+ * with AVX2, 8 lanes of int32 fill its 32-byte vectors (4 lanes fell back to 16-byte vectors:
+ * 78-89 ns against 40 ns), and it has no 64-bit conversions. docs/codegen.md. */
 #ifndef NLG_LANES
-#if defined(__AVX512F__)
+#if defined(__AVX512F__) || defined(__AVX2__)
 #define NLG_LANES 8
-#elif defined(__AVX2__)
-#define NLG_LANES 4
 #else
 #define NLG_LANES 1
 #endif
+#endif
+#if defined(__AVX512F__) && defined(__AVX512DQ__)
+typedef int64_t nlg_int;
+#else
+typedef int32_t nlg_int;
 #endif
 
 #define NLG_TRIG_MAX 64.0
@@ -78,7 +89,7 @@ NLG_INLINE double nlg_kcos(double x, double y) {
 }
 
 /* x = n pi/2 + (*y + *yt) for |x| <= NLG_TRIG_MAX (two Cody-Waite rounds, ~118 bits of pi/2) */
-NLG_INLINE int nlg_rem_pio2(double x, double *y, double *yt) {
+NLG_INLINE nlg_int nlg_rem_pio2(double x, double *y, double *yt) {
   const double invpio2 = 6.36619772367581382433e-01, pio2_1 = 1.57079632673412561417e+00,
                pio2_1t = 6.07710050650619224932e-11, pio2_2 = 6.07710050630396597660e-11,
                pio2_2t = 2.02226624879595063154e-21, toint = 6755399441055744.0; /* 1.5 2^52 */
@@ -87,7 +98,7 @@ NLG_INLINE int nlg_rem_pio2(double x, double *y, double *yt) {
   t = r; w = fn * pio2_2; r = t - w; w = fn * pio2_2t - ((t - r) - w);
   *y = r - w;
   *yt = (r - *y) - w;
-  return (int)fn;
+  return (nlg_int)fn;
 }
 
 NLG_INLINE double nlg_sin(double x) {
@@ -162,11 +173,11 @@ NLG_INLINE double nlg_klog(double x) {
                Lg7 = 1.479819860511658591e-01;
   uint64_t u;
   memcpy(&u, &x, sizeof u);
-  int32_t hx = (int32_t)(u >> 32);
-  int k = (hx >> 20) - 1023;
+  nlg_int hx = (nlg_int)(u >> 32);  /* x > 0: the sign bit is clear, the same in 32 or 64 bits */
+  nlg_int k = (hx >> 20) - 1023;
   hx &= 0x000fffff;
-  int32_t i = (hx + 0x95f64) & 0x100000;
-  u = ((uint64_t)(uint32_t)(hx | (i ^ 0x3ff00000)) << 32) | (u & 0xffffffffu);  /* x or x/2 */
+  nlg_int i = (hx + 0x95f64) & 0x100000;
+  u = ((uint64_t)(hx | (i ^ 0x3ff00000)) << 32) | (u & 0xffffffffu);  /* x or x/2 (< 2^31) */
   memcpy(&x, &u, sizeof x);
   k += i >> 20;
   double f = x - 1.0, dk = (double)k;
@@ -188,7 +199,7 @@ NLG_INLINE double nlg_kexp(double x) {
   double r = hi - lo, t = r * r;
   double c = r - t * (P1 + t * (P2 + t * (P3 + t * (P4 + t * P5))));
   double y = 1.0 - ((lo - (r * c) / (2.0 - c)) - hi);
-  uint64_t u = (uint64_t)(int64_t)((int32_t)kd + 1023) << 52;  /* |kd| <= 1022: 32 bits */
+  uint64_t u = (uint64_t)(int64_t)((nlg_int)kd + 1023) << 52;  /* |kd| <= 1022: 32 bits */
   double scale;
   memcpy(&scale, &u, sizeof scale);
   return y * scale;
@@ -213,40 +224,40 @@ NLG_INLINE double nlg_fmin(double a, double b) { return (a < b || b != b) ? a : 
  * nlg_*_l(x, &bad) returns bit for bit what nlg_*(x) returns wherever that kernel's fast path
  * applies (every operation is the scalar kernel's, in its order; the branches become selects
  * over values computed for every lane), and sets *bad where the scalar kernel would call libm:
- * the caller recomputes such a lane with the scalar right-hand side. Integer work stays in 32
- * bits so that SSE2 and AVX2 vectorize it too. tests/test_kernels.py checks both claims.
+ * the caller recomputes such a lane with the scalar right-hand side. Integer work is nlg_int
+ * (above). tests/test_kernels.py checks both claims.
  */
 /* sin and cos of the reduced argument of x (both, for every lane) and its quadrant n */
-NLG_INLINE int nlg_trig_l(double x, int *bad, double *s, double *c) {
+NLG_INLINE nlg_int nlg_trig_l(double x, nlg_int *bad, double *s, double *c) {
   double a = fabs(x), y, yt;
-  int small = a <= 0.7853981633974483, in = a <= NLG_TRIG_MAX;
+  nlg_int small = a <= 0.7853981633974483, in = a <= NLG_TRIG_MAX;
   *bad |= !in;
-  int n = nlg_rem_pio2(in ? x : 0.0, &y, &yt);
+  nlg_int n = nlg_rem_pio2(in ? x : 0.0, &y, &yt);
   y = small ? x : y; yt = small ? 0.0 : yt;
   *s = nlg_ksin(y, yt); *c = nlg_kcos(y, yt);
   return small ? 0 : n;
 }
 
-NLG_INLINE double nlg_sin_l(double x, int *bad) {
+NLG_INLINE double nlg_sin_l(double x, nlg_int *bad) {
   double s, c;
-  int n = nlg_trig_l(x, bad, &s, &c);
+  nlg_int n = nlg_trig_l(x, bad, &s, &c);
   double r = (n & 1) ? c : s;
   return (n & 2) ? -r : r;
 }
 
-NLG_INLINE double nlg_cos_l(double x, int *bad) {
+NLG_INLINE double nlg_cos_l(double x, nlg_int *bad) {
   double s, c;
-  int n = nlg_trig_l(x, bad, &s, &c);
+  nlg_int n = nlg_trig_l(x, bad, &s, &c);
   double r = (n & 1) ? s : c;
   return ((n + 1) & 2) ? -r : r;
 }
 
-NLG_INLINE double nlg_atan_l(double x, int *bad) {
+NLG_INLINE double nlg_atan_l(double x, nlg_int *bad) {
   double a = fabs(x), z;
-  int in = a < 7.378697629483821e19;
+  nlg_int in = a < 7.378697629483821e19;
   *bad |= !in;
   a = in ? a : 1.0;
-  int b0 = a < 0.4375, b1 = a < 0.6875, b2 = a < 1.1875, b3 = a < 2.4375;
+  nlg_int b0 = a < 0.4375, b1 = a < 0.6875, b2 = a < 1.1875, b3 = a < 2.4375;
   /* id: -1 below 0.4375, 0 below 0.6875, 1 below 1.1875, 2 below 2.4375, else 3 */
   double num = b1 ? 2.0 * a - 1.0 : b2 ? a - 1.0 : b3 ? a - 1.5 : -1.0;
   double den = b1 ? 2.0 + a : b2 ? a + 1.0 : b3 ? 1.0 + 1.5 * a : a;
@@ -261,8 +272,8 @@ NLG_INLINE double nlg_atan_l(double x, int *bad) {
   return fabs(x) < 7.450580596923828e-09 ? x : b0 ? small : z;
 }
 
-NLG_INLINE double nlg_pow_l(double x, double y, int *bad) {
-  int ok = x >= 2.2250738585072014e-308 && x <= 1.7976931348623157e308 && fabs(y) <= 1e300;
+NLG_INLINE double nlg_pow_l(double x, double y, nlg_int *bad) {
+  nlg_int ok = x >= 2.2250738585072014e-308 && x <= 1.7976931348623157e308 && fabs(y) <= 1e300;
   double z = (ok ? y : 0.0) * nlg_klog(ok ? x : 1.0);
   ok = ok && fabs(z) <= NLG_POW_MAX_EXP;
   *bad |= !ok;

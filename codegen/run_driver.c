@@ -635,7 +635,7 @@ static void dp_error(lane_t *L) {
 }
 
 /* the lane right-hand side: NLG_LANES points per call, point-minor layout (codegen/emit.py) */
-extern void nlg_rhs_lanes(const double *x, const double *q, double *xdot, int *bad);
+extern void nlg_rhs_lanes(const double *x, const double *q, double *xdot, nlg_int *bad);
 extern const int nlg_rhs_lanes_n;
 /* fewer explicit lanes than this in a stage: the scalar f per lane is cheaper */
 #define NLG_VECTOR_MIN 3
@@ -648,7 +648,7 @@ typedef struct {
   double *atol, *d5;               /* [n nl]; d5: the dense output's fifth coefficient row */
   double h[NLG_MAX_LANES], rtol[NLG_MAX_LANES], ss[NLG_MAX_LANES];
   double num[NLG_MAX_LANES], den[NLG_MAX_LANES];  /* the stiffness test's sums */
-  int bad[NLG_MAX_LANES];
+  nlg_int bad[NLG_MAX_LANES];
 } vec_t;
 
 static int vec_init(vec_t *v, int n, int nq) {

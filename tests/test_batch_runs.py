@@ -18,7 +18,6 @@ from nlgshimmy.codegen import build, targets
 from nlgshimmy.model import model_names
 
 _D = ctypes.POINTER(ctypes.c_double)
-_INT = ctypes.POINTER(ctypes.c_int)
 
 
 def _levels_here() -> list[str]:
@@ -50,6 +49,14 @@ def lane_libraries(tmp_path_factory, compiled):
     return get
 
 
+def _lane_flags(lib, nl: int) -> np.ndarray:
+    """The lane function's flag array: nl integers of its nlg_int (64-bit with AVX-512, so that
+    gcc vectorizes the 8-lane loop in 64-byte vectors; else 32-bit)."""
+    size = ctypes.c_int.in_dll(lib, "nlg_rhs_lanes_int_bytes").value
+    assert size in (4, 8)
+    return np.zeros(nl, dtype=np.int64 if size == 8 else np.int32)
+
+
 @pytest.mark.parametrize("name", model_names())
 def test_lane_rhs_gives_the_scalar_bits_at_every_level(compiled, lane_libraries, rng, name):
     """nlg_rhs_lanes over NLG_LANES points equals nlg_rhs point by point, bit for bit, for
@@ -69,9 +76,9 @@ def test_lane_rhs_gives_the_scalar_bits_at_every_level(compiled, lane_libraries,
             X = np.ascontiguousarray(np.array([x for x, _ in pts]).T)          # [n, nl]
             Q = np.ascontiguousarray(np.array([np.asarray(q(p)).ravel() for _, p in pts]).T)
             out = np.zeros_like(X)
-            bad = np.zeros(nl, dtype=np.intc)
+            bad = _lane_flags(lib, nl)
             lib.nlg_rhs_lanes(X.ctypes.data_as(_D), Q.ctypes.data_as(_D), out.ctypes.data_as(_D),
-                              bad.ctypes.data_as(_INT))
+                              bad.ctypes.data_as(ctypes.c_void_p))
             assert not bad.any()
             for j in range(nl):
                 ref = np.zeros(m.n_states)
@@ -94,9 +101,9 @@ def test_lanes_flag_the_points_a_scalar_kernel_sends_to_libm(compiled, lane_libr
     X = np.ascontiguousarray(np.tile(x0[:, None], (1, nl)))
     X[m.state_names.index("psi"), 0] = 1e3   # |psi| > 64 rad: libm's sin and cos
     Q = np.ascontiguousarray(np.tile(np.asarray(m.casadi_function("q")(p)).ravel()[:, None], (1, nl)))
-    out, bad = np.zeros_like(X), np.zeros(nl, dtype=np.intc)
+    out, bad = np.zeros_like(X), _lane_flags(lib, nl)
     lib.nlg_rhs_lanes(X.ctypes.data_as(_D), Q.ctypes.data_as(_D), out.ctypes.data_as(_D),
-                      bad.ctypes.data_as(_INT))
+                      bad.ctypes.data_as(ctypes.c_void_p))
     assert bad[0] == 1 and not bad[1:].any()
     for j in range(1, nl):
         ref = np.zeros(m.n_states)

@@ -154,7 +154,7 @@ class _Buffers:
         self.ext_idx = np.ascontiguousarray(s.ext_states, dtype=np.intc)
         self.cap = cap = max(int(s.ext_cap), 1)
         self.ext_t = np.zeros((max(self.ext_idx.size, 1), cap))
-        self.ext_x = np.zeros_like(self.ext_t)
+        self.ext_x = np.zeros(self.ext_t.shape)  # calloc: pages never written cost nothing (zeros_like fills)
         self.ext_n = np.zeros(max(self.ext_idx.size, 1), dtype=np.int_)
         self.record = _Run(
             n=n, np=npar, ny=ny, nsw=nsw, t0=0.0, t_end=float(s.t_end), h0=float(s.h0),
