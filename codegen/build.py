@@ -511,6 +511,10 @@ def _build(sym, hash_: str, fingerprint: str, root: Path, derive_s: float) -> Ma
             c_tmp = tmpdir / c_name
             c_tmp.write_text(banner + c_tmp.read_text())
         rhs_text, _ = emitted_source(funs["f_q"], "nlg_rhs", KERNELS.read_text())
+        # the run driver's switching (every step) and output (every sample) functions with the
+        # inline kernels too: CasADi's C calls libm's sin, cos, atan and pow (~4 % of a map)
+        for fun, cname in ((funs["sw"], "nlg_sw"), (funs["out"], "nlg_out")):
+            rhs_text += "\n" + emitted_source(fun, cname, "", lanes=False)[0]
         (tmpdir / rhs_name).write_text(banner + rhs_text)
         t2 = time.perf_counter()
         analysis = [(tmpdir / c, ()) for c in list(parts)[1:]]  # the longest first

@@ -176,20 +176,26 @@ def emit_function(fun: ca.Function, name: str, lanes: bool = False) -> str:
     return "\n".join([head, *loop, *lines, "  bad_out[l] = bad;", "  }", "}"]) + "\n"
 
 
-def emitted_source(fun: ca.Function, name: str, kernels: str) -> tuple[str, bool]:
-    """(C file text, whether ``fun`` was emitted): the kernels, the function and its lane
-    variant ``<name>_lanes`` (with ``<name>_lanes_n``, its NLG_LANES, and
+def emitted_source(fun: ca.Function, name: str, kernels: str, lanes: bool = True) -> tuple[str, bool]:
+    """(C file text, whether ``fun`` was emitted): the kernels, the function and (``lanes``) its
+    lane variant ``<name>_lanes`` (with ``<name>_lanes_n``, its NLG_LANES, and
     ``<name>_lanes_int_bytes``, the size of its flags' nlg_int), or, when ``fun`` has an
-    operation without C here, stubs of the same names (the scalar one returns 1)."""
+    operation without C here, stubs of the same names (the scalar one returns 1); and
+    ``<name>_emitted``, 1 or 0."""
     args = ", ".join([f"const double *a{i}" for i in range(fun.n_in())]
                      + [f"double *r{i}" for i in range(fun.n_out())])
     try:
-        body = emit_function(fun, name) + "\n" + emit_function(fun, f"{name}_lanes", lanes=True)
+        body = emit_function(fun, name)
+        if lanes:
+            body += "\n" + emit_function(fun, f"{name}_lanes", lanes=True)
         ok = True
     except EmitError:
-        body = (f"int {name}({args}) {{ return 1; }}\n"
-                f"void {name}_lanes({args}, nlg_int *bad) {{ (void)bad; }}\n")
+        body = f"int {name}({args}) {{ return 1; }}\n"
+        if lanes:
+            body += f"void {name}_lanes({args}, nlg_int *bad) {{ (void)bad; }}\n"
         ok = False
-    return (f"{kernels}\n{body}\nconst int {name}_emitted = {int(ok)};\n"
-            f"const int {name}_lanes_n = NLG_LANES;\n"
-            f"const int {name}_lanes_int_bytes = (int)sizeof(nlg_int);\n"), ok
+    text = f"{kernels}\n{body}\nconst int {name}_emitted = {int(ok)};\n"
+    if lanes:
+        text += (f"const int {name}_lanes_n = NLG_LANES;\n"
+                 f"const int {name}_lanes_int_bytes = (int)sizeof(nlg_int);\n")
+    return text, ok

@@ -30,6 +30,7 @@ typedef double casadi_real;
 /* an elementwise loop in vector ops (-fopenmp-simd): no reassociation, so the same bits */
 #define NLG_PRAGMA(x) _Pragma(#x)
 #define NLG_SIMD NLG_PRAGMA(omp simd)
+#define NLG_SIMD_OR(v) NLG_PRAGMA(omp simd reduction(|:v))
 
 typedef int (*nlg_fun)(const casadi_real **, casadi_real **, casadi_int *, casadi_real *, int);
 typedef int (*nlg_work)(casadi_int *, casadi_int *, casadi_int *, casadi_int *);
@@ -51,6 +52,11 @@ extern int f_q_work(casadi_int *, casadi_int *, casadi_int *, casadi_int *);
  * had no C for one of f_q's operations, nlg_rhs_emitted is 0 and CasADi's f_q is called */
 extern int nlg_rhs(const double *x, const double *q, double *xdot);
 extern const int nlg_rhs_emitted;
+/* the switching and output functions emitted the same way (CasADi's sw and out where not) */
+extern int nlg_sw(const double *x, const double *p, const double *v, double *sw);
+extern const int nlg_sw_emitted;
+extern int nlg_out(const double *x, const double *p, double *y);
+extern const int nlg_out_emitted;
 
 /* status codes (Python: history.STATUSES) and reasons (Python: run_driver.REASONS, in this order) */
 enum { ST_OK = 0, ST_DIVERGED = 1, ST_FAILED = 2, ST_STATE_LIMIT = 3 };
@@ -265,9 +271,15 @@ static void record_extrema(nlg_run_t *r, const dense_t *d) {
   }
 }
 
-/* limits on a state vector: status or ST_OK */
+/* limits on a state vector: status or ST_OK. Called at every step and sample: the common
+ * case, every |x_i| within its bound (inf: none) and finite, is one vector pass without
+ * branches; otherwise the checks below, which report the first non-finite state before any
+ * limit (3 % of a map's time before) */
 static int check_states(nlg_run_t *r, const double *x) {
-  int i;
+  int i, out = 0;
+  const double *b = r->x_abs_max;
+  NLG_SIMD_OR(out) for (i = 0; i < r->n; i++) out |= !(fabs(x[i]) <= b[i]) | !(x[i] - x[i] == 0);
+  if (!out) return ST_OK;
   if (!all_finite(x, r->n)) { r->reason = R_NONFINITE; r->which = -1; return ST_DIVERGED; }
   for (i = 0; i < r->n; i++) {
     double b = r->x_abs_max[i], a = fabs(x[i]);
@@ -305,7 +317,8 @@ static int write_samples(ctx_t *c, const dense_t *d) {
       double *yk = r->y_samples + k * r->ny;
       int j;
       params_at(c, ts);
-      call3(&c->co, xk, c->p, NULL, yk);
+      if (nlg_out_emitted) nlg_out(xk, c->p, yk);
+      else call3(&c->co, xk, c->p, NULL, yk);
       if (!all_finite(yk, r->ny)) { r->reason = R_NONFINITE; r->which = -2; r->t_stop = ts; return ST_DIVERGED; }
       for (j = 0; j < r->ny; j++) {
         if (yk[j] <= r->y_min[j]) {
@@ -324,7 +337,8 @@ static int write_samples(ctx_t *c, const dense_t *d) {
 static void switching(ctx_t *c, double t, const double *x, const double *v, double *buf) {
   params_at(c, t);
   c->r->sw_evals++;
-  call3(&c->cs, x, c->p, v, buf);
+  if (nlg_sw_emitted) nlg_sw(x, c->p, v, buf);
+  else call3(&c->cs, x, c->p, v, buf);
 }
 
 /* largest step allowed by the layers at the start of a step (inf: none) */
@@ -952,9 +966,10 @@ static int lane_tail(lane_t *L) {
   double fac;
   if (d->kind == 0) {
     /* Hairer's PI controller, err^0.17 / facold^0.04, in logarithms: one log and one exp per
-       step instead of two pow (the pow calls were 5 % of a map's time) */
-    double lg = log(fmax(errn, 1e-10));
-    fac = exp((0.2 - 0.04 * 0.75) * lg - 0.04 * L->log_facold);
+       step instead of two pow (the pow calls were 5 % of a map's time), by the inline kernels
+       of kernels.h (libm's log and exp were still 3.5 %) */
+    double lg = nlg_klog(fmax(errn, 1e-10));  /* an accepted errn <= 1: lg in [-23.1, 0] */
+    fac = nlg_kexp((0.2 - 0.04 * 0.75) * lg - 0.04 * L->log_facold);  /* argument in [-4, 0.4] */
     fac = fmax(0.1, fmin(5.0, fac / 0.9));
     hnew = h / fac;
     L->log_facold = lg > LOG_ERR_FLOOR ? lg : LOG_ERR_FLOOR;

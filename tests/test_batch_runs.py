@@ -89,6 +89,34 @@ def test_lane_rhs_gives_the_scalar_bits_at_every_level(compiled, lane_libraries,
         assert max(widths) >= 4   # the lane width follows the CPU's vector unit
 
 
+@pytest.mark.parametrize("name", model_names())
+def test_emitted_switching_and_outputs_equal_casadis(compiled, lane_libraries, rng, name):
+    """The run driver's emitted nlg_sw (every step) and nlg_out (every sample), with the inline
+    kernels, equal CasADi's sw and out (libm) to 1e-14 of each output's scale at random states
+    of every model."""
+    from model_points import random_point
+
+    m = compiled(name)
+    lib = lane_libraries(name, _levels_here()[-1])
+    for fname in ("nlg_sw", "nlg_out"):
+        assert ctypes.c_int.in_dll(lib, f"{fname}_emitted").value == 1
+    sw, out = m.casadi_function("sw"), m.casadi_function("out")
+    for _ in range(6):
+        x, p = random_point(m, rng)
+        v = rng.standard_normal(m.n_states)
+        x, p = np.ascontiguousarray(x, float), np.ascontiguousarray(p, float)
+        y_ref = np.asarray(out(x, p)).ravel()
+        y = np.zeros(max(y_ref.size, 1))
+        assert lib.nlg_out(x.ctypes.data_as(_D), p.ctypes.data_as(_D), y.ctypes.data_as(_D)) == 0
+        np.testing.assert_allclose(y[:y_ref.size], y_ref, rtol=1e-14, atol=1e-14 * np.abs(y_ref).max())
+        s_ref = np.asarray(sw(x, p, v)).ravel()
+        if s_ref.size:
+            s = np.zeros(s_ref.size)
+            assert lib.nlg_sw(x.ctypes.data_as(_D), p.ctypes.data_as(_D), v.ctypes.data_as(_D),
+                              s.ctypes.data_as(_D)) == 0
+            np.testing.assert_allclose(s, s_ref, rtol=1e-14, atol=1e-14 * np.abs(s_ref).max())
+
+
 def test_lanes_flag_the_points_a_scalar_kernel_sends_to_libm(compiled, lane_libraries):
     """A lane whose trig argument leaves the kernel's range is flagged (the driver then uses the
     scalar f for it); its neighbours are not, and keep the scalar bits."""

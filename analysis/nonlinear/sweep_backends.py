@@ -13,6 +13,7 @@ when it is killed with SIGKILL.
 from __future__ import annotations
 
 import contextlib
+import gc
 import logging
 import os
 import signal
@@ -84,6 +85,10 @@ def _init_worker(manifest_path: str, parent_pid: int | None = None) -> None:
         die_with_parent(parent_pid)
     no_named_semaphores()
     worker_model(manifest_path)
+    # what the worker holds from now on (modules, CasADi, the model) is never garbage: the
+    # cyclic collector skips it (it scanned those objects again and again while the chunks'
+    # results came and went: 3 % of a map's time, perf)
+    gc.freeze()
 
 
 def interrupt_in(exc: BaseException) -> KeyboardInterrupt | None:
