@@ -30,7 +30,6 @@ typedef double casadi_real;
 /* an elementwise loop in vector ops (-fopenmp-simd): no reassociation, so the same bits */
 #define NLG_PRAGMA(x) _Pragma(#x)
 #define NLG_SIMD NLG_PRAGMA(omp simd)
-#define NLG_SIMD_OR(v) NLG_PRAGMA(omp simd reduction(|:v))
 
 typedef int (*nlg_fun)(const casadi_real **, casadi_real **, casadi_int *, casadi_real *, int);
 typedef int (*nlg_work)(casadi_int *, casadi_int *, casadi_int *, casadi_int *);
@@ -271,15 +270,9 @@ static void record_extrema(nlg_run_t *r, const dense_t *d) {
   }
 }
 
-/* limits on a state vector: status or ST_OK. Called at every step and sample: the common
- * case, every |x_i| within its bound (inf: none) and finite, is one vector pass without
- * branches; otherwise the checks below, which report the first non-finite state before any
- * limit (3 % of a map's time before) */
+/* limits on a state vector: status or ST_OK */
 static int check_states(nlg_run_t *r, const double *x) {
-  int i, out = 0;
-  const double *b = r->x_abs_max;
-  NLG_SIMD_OR(out) for (i = 0; i < r->n; i++) out |= !(fabs(x[i]) <= b[i]) | !(x[i] - x[i] == 0);
-  if (!out) return ST_OK;
+  int i;
   if (!all_finite(x, r->n)) { r->reason = R_NONFINITE; r->which = -1; return ST_DIVERGED; }
   for (i = 0; i < r->n; i++) {
     double b = r->x_abs_max[i], a = fabs(x[i]);
@@ -966,10 +959,10 @@ static int lane_tail(lane_t *L) {
   double fac;
   if (d->kind == 0) {
     /* Hairer's PI controller, err^0.17 / facold^0.04, in logarithms: one log and one exp per
-       step instead of two pow (the pow calls were 5 % of a map's time), by the inline kernels
-       of kernels.h (libm's log and exp were still 3.5 %) */
-    double lg = nlg_klog(fmax(errn, 1e-10));  /* an accepted errn <= 1: lg in [-23.1, 0] */
-    fac = nlg_kexp((0.2 - 0.04 * 0.75) * lg - 0.04 * L->log_facold);  /* argument in [-4, 0.4] */
+       step instead of two pow (the pow calls were 5 % of a map's time) (glibc's log and exp:
+       the inline kernels of kernels.h, with their divisions, measured slower here) */
+    double lg = log(fmax(errn, 1e-10));
+    fac = exp((0.2 - 0.04 * 0.75) * lg - 0.04 * L->log_facold);
     fac = fmax(0.1, fmin(5.0, fac / 0.9));
     hnew = h / fac;
     L->log_facold = lg > LOG_ERR_FLOOR ? lg : LOG_ERR_FLOOR;
