@@ -644,8 +644,10 @@ static void dp_error(lane_t *L) {
 /* the lane right-hand side: NLG_LANES points per call, point-minor layout (codegen/emit.py) */
 extern void nlg_rhs_lanes(const double *x, const double *q, double *xdot, nlg_int *bad);
 extern const int nlg_rhs_lanes_n;
-/* fewer explicit lanes than this in a stage: the scalar f per lane is cheaper */
-#define NLG_VECTOR_MIN 3
+/* fewer explicit lanes than this in a stage: the scalar f per lane is cheaper (the lane f in
+ * full-width vectors costs about what two scalar f do: coulomb9 8 x 25.5 ns against 176-210 ns
+ * a point) */
+#define NLG_VECTOR_MIN 2
 
 /* the lanes' explicit step in point-minor layout (element i of column l at [i nl + l]) */
 typedef struct {

@@ -388,8 +388,11 @@ def _compute(plan: MapPlan, store: PartialStore | None, workers: int, scheduler:
     return shimmy
 
 
-#: most points per task: what a resume can lose, and ~90 MB of one start's samples at the defaults
-MAX_CHUNK = 64
+#: most points per task: what a resume can lose, and ~150 MB of one start's samples at the
+#: defaults. Each task ends with its SIMD lanes draining (its last runs in fewer lanes, at a full
+#: lane step's cost): at 64 points a task that cost 12 % of the 50 x 50 map's time (14.3-15.8 s
+#: against 12.9-13.2 s at 128, interleaved runs)
+MAX_CHUNK = 128
 
 
 def auto_chunk_size(n_points: int, workers: int, lanes: int) -> int:
