@@ -221,3 +221,14 @@ def test_the_growing_onset_at_5_ms_148_kn_on_coulomb9_is_not_rotational_dominant
     assert met.classification == "growing"
     damped = response_metrics(simulate(m, m.param_vector(V=5.0, Fz=fz)))
     assert damped.classification == "stable"
+
+
+def test_least_squares_slope_equals_polyfit():
+    """The metrics' slope (growth rate, stroke rate) is np.polyfit's to rounding."""
+    from nlgshimmy.analysis.nonlinear.metrics import least_squares_slope
+
+    rng = np.random.default_rng(3)
+    for _ in range(4):
+        t = np.sort(rng.uniform(25.0, 30.0, 500))
+        y = -0.7 * t + 2.0 + 1e-3 * rng.standard_normal(t.size)
+        assert abs(least_squares_slope(t, y) - np.polyfit(t, y, 1)[0]) <= 1e-12

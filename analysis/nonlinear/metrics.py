@@ -191,7 +191,15 @@ def envelope_growth_rate(t_ext: np.ndarray, x_ext: np.ndarray) -> float:
     if np.count_nonzero(ok) < 3:
         return math.nan
     t_mid = 0.5 * (t_ext[1:] + t_ext[:-1])
-    return float(np.polyfit(t_mid[ok], np.log(swing[ok]), 1)[0])
+    return least_squares_slope(t_mid[ok], np.log(swing[ok]))
+
+
+def least_squares_slope(t: np.ndarray, y: np.ndarray) -> float:
+    """Slope of the least-squares line through (t, y) (y's unit per t's), from centred sums:
+    np.polyfit's value to rounding, without its SVD (a map called it twice a run: ~0.4 ms)."""
+    t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
+    tc = t - t.mean()
+    return float(np.dot(tc, y - y.mean()) / np.dot(tc, tc))
 
 
 def classify(psi_amp: float, delta_amp: float, status: str = "ok",
@@ -278,7 +286,7 @@ def response_metrics(result, options: MetricOptions | None = None) -> ResponseMe
     return ResponseMetrics(amps["psi"], amps["delta"], stroke["delta"], amps["beta"], stroke["beta"],
                            amps["eta"], float(np.mean(eta)) if eta is not None else math.nan,
                            crossing_frequency(t, win(lead)), rate,
-                           float(np.polyfit(t, eta, 1)[0]) if eta is not None and t.size > 1 else math.nan,
+                           least_squares_slope(t, eta) if eta is not None and t.size > 1 else math.nan,
                            cls, "ok")
 
 
