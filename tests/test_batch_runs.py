@@ -257,3 +257,25 @@ def test_fewer_runs_than_lanes_use_the_lanes_and_equal_scalar_runs(compiled):
             for a, d in [(0.01, 0.0), (0.05, 0.0), (0.2, 0.0), (0.01, 0.01)]]
     for o, b in zip(opts, simulate_many(m, np.tile(p, (4, 1)), opts), strict=True):
         _same(simulate(m, p, o), b)
+
+
+def test_sample_blocks_are_reused_only_when_no_result_holds_them(compiled):
+    """run_many's results are views into one sample block per batch; the next batch reuses the
+    block only when no result refers to it: results kept stay intact, dropped ones free it."""
+    m = compiled("nonlinear5")
+    opts = SimulationOptions(t_end=1.0, window=0.5)
+    P = np.array([m.param_vector(V=v, Fz=f) for v in (20.0, 60.0) for f in (3e4, 1.2e5)])
+    kept = simulate_many(m, P, opts)
+    copies = [(r.x.copy(), r.y.copy()) for r in kept]
+    other = simulate_many(m, P[::-1], opts)          # the kept block is in use: a new one
+    assert other[0].x.base is not kept[0].x.base
+    for r, (x, y) in zip(kept, copies, strict=True):
+        np.testing.assert_array_equal(r.x, x)
+        np.testing.assert_array_equal(r.y, y)
+    block = id(other[0].x.base)                      # (the pool keeps it: the id stays its own)
+    del other, r
+    again = simulate_many(m, P, opts)                # that one is free now: reused
+    assert id(again[0].x.base) == block
+    for r, (x, y) in zip(again, copies, strict=True):
+        np.testing.assert_array_equal(r.x, x)
+        np.testing.assert_array_equal(r.y, y)
