@@ -234,6 +234,9 @@ def run_many(model, P: np.ndarray, X0: np.ndarray, s) -> list[DriverResult]:
 
 
 _POOL = threading.local()
+#: the largest sample block a thread keeps for its next batch [bytes] (a map task's 128 runs at
+#: the defaults: ~150 MB)
+POOL_MAX_BYTES = 256e6
 
 
 def _sample_blocks(model, sizes: list[int]) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -257,7 +260,8 @@ def _sample_blocks(model, sizes: list[int]) -> list[tuple[np.ndarray, np.ndarray
             xs, ys = cached[1], cached[2]
     if xs is None:
         xs, ys = np.zeros((total, n)), np.zeros((total, ny))
-        _POOL.blocks = (key, xs, ys)
+        if xs.nbytes + ys.nbytes <= POOL_MAX_BYTES:  # a larger block is not held after its batch
+            _POOL.blocks = (key, xs, ys)
     blocks, at = [], 0
     for k in sizes:
         blocks.append((xs[at:at + k], ys[at:at + k]))
