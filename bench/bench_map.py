@@ -86,8 +86,14 @@ def multi_start_cost(model, n: int, starts_text: str) -> None:
           f"{int(many.multistable().sum())} of {n * n} points multistable")
 
 
-def vector_unit(lanes: int) -> str:
-    return {8: "AVX-512, 8 doubles", 4: "AVX2, 4 doubles"}.get(lanes, "none: one run at a time")
+def vector_unit(model, lanes: int) -> str:
+    """The vector unit the lanes run on, from the run library's target level (8 lanes are
+    AVX-512's 64-byte vectors or AVX2's 32-byte ones, docs/codegen.md)."""
+    if lanes <= 1:
+        return "none: one run at a time"
+    name = model.run_library_path.name
+    return next((unit for level, unit in (("x86-64-v4", "AVX-512"), ("x86-64-v3", "AVX2"))
+                 if level in name), "?")
 
 
 def lanes_vs_scalar(model, n: int, repeat: int) -> None:
@@ -110,7 +116,7 @@ def lanes_vs_scalar(model, n: int, repeat: int) -> None:
     f = sum(r.counters["f_evals"] for r in one)
     stiff = sum(r.counters["stiff_steps"] for r in one) / max(1, sum(r.counters["steps"] for r in one))
     lanes = batch_lanes(model)
-    print(f"LANES {model.name} {n}x{n}, {lanes} lanes ({vector_unit(lanes)}): one by one "
+    print(f"LANES {model.name} {n}x{n}, {lanes} lanes ({vector_unit(model, lanes)}): one by one "
           f"{min(ts):.2f} s, in lanes {min(tb):.2f} s (min of {repeat}); x{min(ts) / min(tb):.2f}; "
           f"{same} of {n * n} runs identical; {f} f evaluations, {stiff:.1%} of steps stiff; "
           f"{min(faults) / (n * n):.0f} page faults per run in lanes (fresh memory the kernel zeroes)")

@@ -21,7 +21,7 @@ _D = ctypes.POINTER(ctypes.c_double)
 
 
 def _levels_here() -> list[str]:
-    """Target levels this CPU runs whose lane widths differ (x86-64: AVX2 4, AVX-512 8)."""
+    """Target levels this CPU runs (x86-64: the baseline, AVX2 and AVX-512 builds)."""
     if not targets.is_x86_64():
         return [targets.BASELINE]
     rank = targets._probe_rank(build.find_compiler(), str(targets.CPU_LEVEL_C))

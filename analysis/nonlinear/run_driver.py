@@ -203,7 +203,7 @@ def run(model, p: np.ndarray, x0: np.ndarray, s: DriverSettings, inputs=None) ->
 
 def batch_lanes(model) -> int:
     """How many runs the model's run library advances at once in :func:`run_many`: the width
-    of its SIMD-lane right-hand side (8 with AVX-512, 4 with AVX2, 1 on other CPUs)."""
+    of its SIMD-lane right-hand side (8 with AVX-512 or AVX2, 1 on other CPUs)."""
     return int(_library(model).nlg_batch_lanes())
 
 
