@@ -16,7 +16,7 @@ time ratio, the lane width and vector unit, whether every run is identical and t
 faults per run in lanes (getrusage: a count that moves little with the load); and, under
 callgrind (``bench/instructions.py``, skipped without valgrind or with ``--skip-instructions``),
 the instructions of a 4 x 4 grid's runs in lanes (valgrind hides AVX-512: the x86-64-v3
-library, 4 lanes), a count that does not move with the machine's load.
+library, also 8 lanes), a count that does not move with the machine's load.
 Usage: ``python bench/bench_map.py [--model coulomb9] [--n 50] [--n-per-run 10]
 [--n-speedup N] [--dask] [--skip-baseline] [--starts "psi0=... delta0=..." | --starts none]
 [--only-starts] [--only-lanes] [--repeat 3] [--skip-instructions]``.

@@ -44,7 +44,7 @@ def run_instructions(model: str, V: float, Fz: float, **options) -> dict | None:
 
 def batch_instructions(model: str, points: list[tuple[float, float]], **options) -> dict | None:
     """As :func:`run_instructions` for the runs at points [(V [m/s], Fz [N]), ...] in SIMD
-    lanes (valgrind: the lanes of the measured library, 4 at x86-64-v3); counters summed."""
+    lanes (valgrind: the lanes of the measured library, 8 at x86-64-v3); counters summed."""
     return _counted({"model": model, "points": [list(map(float, p)) for p in points], "options": options})
 
 

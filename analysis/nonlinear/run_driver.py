@@ -227,7 +227,6 @@ def run_many(model, P: np.ndarray, X0: np.ndarray, s) -> list[DriverResult]:
         return []
     blocks = _sample_blocks(model, [int(np.size(si.t_samples)) for si in settings])
     bufs = [_Buffers(model, si, samples=blk) for si, blk in zip(settings, blocks, strict=True)]
-    del blocks
     records = (_Run * k)(*(b.record for b in bufs))
     lib.nlg_run_batch(records, ctypes.c_long(k), _ptr(X0), _ptr(P))
     return [b.result(r) for b, r in zip(bufs, records, strict=True)]
