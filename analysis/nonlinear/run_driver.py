@@ -245,7 +245,7 @@ def _sample_blocks(model, sizes: list[int]) -> list[tuple[np.ndarray, np.ndarray
 
     A map's runs write ~1.2 MB of samples each: fresh memory for every batch cost page faults
     and the kernel's zeroing of each page (a 512-run batch took 25 % longer than four of 128;
-    page faults per run in lanes 245 -> 138, bench/bench_map.py). The results' arrays stay views:
+    page faults per run in lanes 138 -> 18-19, bench/bench_map.py). The results' arrays stay views:
     a block in use by any of them is never handed out again."""
     n, ny = model.n_states, max(len(model.output_names), 1)
     total = sum(sizes)
