@@ -91,9 +91,9 @@ def vector_unit(model, lanes: int) -> str:
     AVX-512's 64-byte vectors or AVX2's 32-byte ones, docs/codegen.md)."""
     if lanes <= 1:
         return "none: one run at a time"
-    name = model.run_library_path.name
-    return next((unit for level, unit in (("x86-64-v4", "AVX-512"), ("x86-64-v3", "AVX2"))
-                 if level in name), "?")
+    targets = getattr(model.entry, "targets", {}) or {}
+    level = next((lv for lv, rec in targets.items() if rec["library"] == model.run_library_path.name), "")
+    return {"x86-64-v4": "AVX-512", "x86-64-v3": "AVX2"}.get(level, level or "?")
 
 
 def lanes_vs_scalar(model, n: int, repeat: int) -> None:
