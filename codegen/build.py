@@ -476,7 +476,7 @@ def _run_compilers(cmds: list[list[str]]) -> None:
 def _build(sym, hash_: str, fingerprint: str, root: Path, derive_s: float) -> ManifestEntry:
     import casadi as ca
 
-    from .emit import emitted_source
+    from .emit import emitted_output_table, emitted_source
     from .functions import FUNCTION_NAMES, WITH_JACOBIAN, casadi_functions
 
     cc = find_compiler()
@@ -515,6 +515,7 @@ def _build(sym, hash_: str, fingerprint: str, root: Path, derive_s: float) -> Ma
         # inline kernels too: CasADi's C calls libm's sin, cos, atan and pow (~4 % of a map)
         for fun, cname in ((funs["sw"], "nlg_sw"), (funs["out"], "nlg_out")):
             rhs_text += "\n" + emitted_source(fun, cname, "", lanes=False)[0]
+        rhs_text += "\n" + emitted_output_table(funs["out"], "nlg_out")  # only the outputs a run keeps
         (tmpdir / rhs_name).write_text(banner + rhs_text)
         t2 = time.perf_counter()
         analysis = [(tmpdir / c, ()) for c in list(parts)[1:]]  # the longest first

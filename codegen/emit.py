@@ -25,7 +25,7 @@ from collections import Counter
 import casadi as ca
 
 #: bump when the emitted C changes for the same instructions: part of the content hash
-EMIT_VERSION = "3"
+EMIT_VERSION = "4"
 
 _UNARY = {
     ca.OP_NEG: "(-{0})", ca.OP_EXP: "exp({0})", ca.OP_LOG: "log({0})", ca.OP_SQRT: "sqrt({0})",
@@ -97,8 +97,12 @@ _LANE = {
 }
 
 
-def emit_function(fun: ca.Function, name: str, lanes: bool = False) -> str:
+def emit_function(fun: ca.Function, name: str, lanes: bool = False, only: int | None = None) -> str:
     """C text of ``fun`` (an SX function) as ``int name(inputs..., outputs...)``.
+
+    ``only``: instead ``int name(inputs..., double *r0)`` writing element ``only`` of the first
+    output to r0[0], from the instructions it needs (the same operations as in the whole
+    function, reciprocals included, so the same bits).
 
     ``lanes``: instead ``void name(inputs..., outputs..., nlg_int *bad)`` over NLG_LANES points at
     once, every input and output laid out point-minor (element i of lane l at [i NLG_LANES + l]),
@@ -132,13 +136,16 @@ def emit_function(fun: ca.Function, name: str, lanes: bool = False) -> str:
             denominators[args[1]] += 1
         reg[outs[k][0]] = v
     shared = {v for v, c in denominators.items() if c > 1 and v not in const}
+    needed = None if only is None else _needed(ids, outs, operands, only)
     lines: list[str] = []
     recips: set[str] = set()
     for k in range(n):
         op, args = ids[k], operands[k]
+        if needed is not None and k not in needed:
+            continue
         if op == ca.OP_OUTPUT:
             oi, nz = outs[k]
-            lines.append(f"  r{oi}[{_at(nz)}] = {args[0]};")
+            lines.append(f"  r{oi}[{_at(nz)}] = {args[0]};" if only is None else f"  r0[0] = {args[0]};")
             continue
         v = f"v{k}"
         if op == ca.OP_CONST:
@@ -164,16 +171,35 @@ def emit_function(fun: ca.Function, name: str, lanes: bool = False) -> str:
             raise EmitError(f"{fun.name()}: no C for CasADi operation {op}")
         lines.append(f"  const double {v} = {expr};")
     written = {tuple(outs[k]) for k in range(n) if ids[k] == ca.OP_OUTPUT}
-    lines += [f"  r{i}[{_at(j)}] = 0.;" for i in range(fun.n_out()) for j in range(fun.nnz_out(i))
-              if (i, j) not in written]
+    if only is None:
+        lines += [f"  r{i}[{_at(j)}] = 0.;" for i in range(fun.n_out()) for j in range(fun.nnz_out(i))
+                  if (i, j) not in written]
+    elif (0, only) not in written:
+        lines.append("  r0[0] = 0.;")
     params = [f"const double *restrict a{i}" for i in range(fun.n_in())]
-    params += [f"double *restrict r{i}" for i in range(fun.n_out())]
+    params += [f"double *restrict r{i}" for i in range(fun.n_out() if only is None else 1)]
     if not lanes:
         head = f"int {name}({', '.join(params)}) {{"
         return "\n".join([head, *lines, "  return 0;", "}"]) + "\n"
     head = f"void {name}({', '.join([*params, 'nlg_int *restrict bad_out'])}) {{"
     loop = ["#pragma omp simd", "  for (int l = 0; l < NLG_LANES; l++) {", "  nlg_int bad = 0;"]
     return "\n".join([head, *loop, *lines, "  bad_out[l] = bad;", "  }", "}"]) + "\n"
+
+
+def _needed(ids: list[int], outs: list, operands: list[list[str]], only: int) -> set[int]:
+    """The instructions that element ``only`` of output 0 depends on (its output instruction
+    included), by a backward pass over the SSA names v<k>."""
+    live: set[str] = set()
+    keep: set[int] = set()
+    for k in range(len(ids) - 1, -1, -1):
+        if ids[k] == ca.OP_OUTPUT:
+            hit = tuple(outs[k]) == (0, only)
+        else:
+            hit = f"v{k}" in live
+        if hit:
+            keep.add(k)
+            live.update(operands[k])
+    return keep
 
 
 def emitted_source(fun: ca.Function, name: str, kernels: str, lanes: bool = True) -> tuple[str, bool]:
@@ -199,3 +225,21 @@ def emitted_source(fun: ca.Function, name: str, kernels: str, lanes: bool = True
         text += (f"const int {name}_lanes_n = NLG_LANES;\n"
                  f"const int {name}_lanes_int_bytes = (int)sizeof(nlg_int);\n")
     return text, ok
+
+
+def emitted_output_table(fun: ca.Function, name: str) -> str:
+    """C of each element j of ``fun``'s one (dense vector) output on its own, ``int
+    <name>_<j>(inputs..., double *r0)`` writing r0[0] (only the instructions that element needs),
+    with the table ``<name>_one[]`` of them and its length ``<name>_one_n``: the run routine
+    evaluates only the outputs a run keeps (a map's metrics read one of 16). When an element has
+    an operation without C here the table is empty (``<name>_one_n`` = 0) and the run routine
+    evaluates the whole function instead."""
+    n = fun.nnz_out(0) if fun.n_out() == 1 and fun.sparsity_out(0).is_dense() else 0
+    try:
+        bodies = [emit_function(fun, f"{name}_{j}", only=j) for j in range(n)]
+    except EmitError:
+        bodies, n = [], 0
+    table = ", ".join(f"{name}_{j}" for j in range(n)) or "0"
+    args = ", ".join(["const double *"] * fun.n_in() + ["double *"])
+    return ("\n".join(bodies) + f"\nint (*const {name}_one[])({args}) = {{{table}}};\n"
+            f"const int {name}_one_n = {n};\n")

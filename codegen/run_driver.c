@@ -16,6 +16,7 @@
  * Re-entrant and thread-safe: all work memory is allocated per call, there is no static
  * mutable state, and the generated functions are called with their own work arrays.
  */
+#include <float.h>
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -56,6 +57,10 @@ extern int nlg_sw(const double *x, const double *p, const double *v, double *sw)
 extern const int nlg_sw_emitted;
 extern int nlg_out(const double *x, const double *p, double *y);
 extern const int nlg_out_emitted;
+/* each output alone (nlg_out_one_n of them, 0 when not emitted): the outputs a run keeps */
+extern int (*const nlg_out_one[])(const double *x, const double *p, double *y);
+extern const int nlg_out_one_n;
+extern const casadi_int *out_sparsity_out(casadi_int);
 
 /* status codes (Python: history.STATUSES) and reasons (Python: run_driver.REASONS, in this order) */
 enum { ST_OK = 0, ST_DIVERGED = 1, ST_FAILED = 2, ST_STATE_LIMIT = 3 };
@@ -74,12 +79,15 @@ typedef struct {
   int layers;                  /* 1: step through switching layers */
   double layer_margin;         /* layer edge at |s| = margin * w */
   double layer_step;           /* step inside a layer: layer_step * w / |ds/dt| */
-  /* samples: t_samples [n_samples] increasing, x_samples [n_samples * n], y_samples [n_samples * ny] */
+  /* samples: t_samples [n_samples] increasing, x_samples [n_samples * n], y_samples [n_samples * ny];
+     y_index [ny]: the model's outputs sampled (NULL: all of them, in order) */
   long n_samples;
   const double *t_samples;
   double *x_samples;
   double *y_samples;
-  /* limits: |x_i| <= x_abs_max[i] (inf: none), y_j > y_min[j] (-inf: none) */
+  const int *y_index;
+  /* limits: |x_i| <= x_abs_max[i] (inf: none), y_j > y_min[j] (-inf: none; j over the sampled
+     outputs; an output limit reports the model's index of the output in which) */
   const double *x_abs_max;
   double divergence_factor;
   const double *y_min;
@@ -143,6 +151,9 @@ typedef struct {
   call_t cf, cj, co, cs, cq;
   double *p;                   /* parameters at the current time (schedule applied) */
   double *qv;                  /* q(p): the parameter-only terms, for f_q */
+  double *yall;                /* [the model's ny]: all outputs, when a selection has no emitted ones */
+  double *xlim;                /* [n] check_states' bounds of the states xlim_at [n_lim] (state_bounds) */
+  int *xlim_at, n_lim;
   const double *p0;
   long knot;                   /* schedule cursor */
 } ctx_t;
@@ -189,8 +200,10 @@ static int rhs(ctx_t *c, double t, const double *x, double *xd) {
   return all_finite(xd, c->n) ? 0 : 1;
 }
 
-/* fmax as a select (NaN ignored), so that the lanes' error norm vectorizes and gives its bits */
+/* fmax and fmin as selects (NaN ignored): inline (glibc's are calls, ~1 % of a map's
+ * instructions with their callers' spills), and the lanes' error norm vectorizes with its bits */
 static inline double dmax(double a, double b) { return (a > b || b != b) ? a : b; }
+static inline double dmin(double a, double b) { return (a < b || b != b) ? a : b; }
 
 static double err_norm(const nlg_run_t *r, const double *e, const double *y0, const double *y1) {
   double s = 0;
@@ -209,7 +222,40 @@ typedef struct {
   int kind;                    /* 0: Dormand-Prince, 1: Rosenbrock (for the counters) */
   double t, h;
   double *c;                   /* [5 n] */
+  /* c is written on first use (most steps of a run have no sample, extremum or layer in them):
+     from y, y1, k1 = f(y), k7 = f(y1) and, for Dormand-Prince, k[1..7] or the fifth row as the
+     vector step computed it (d5 [i d5_stride]) */
+  int n, ready;
+  const double *y, *y1, *const *k, *d5;
+  int d5_stride;
 } dense_t;
+
+/* Dormand-Prince's dense output coefficients (D1..D7) */
+static const double D1 = -12715105075.0 / 11282082432.0, D3 = 87487479700.0 / 32700410799.0,
+                    D4 = -10690763975.0 / 1880347072.0, D5 = 701980252875.0 / 199316789632.0,
+                    D6 = -1453857185.0 / 822651844.0, D7 = 69997945.0 / 29380423.0;
+
+/* the coefficients r1..r5 from (y, h f(y), y1, h f(y1)); r5 = 0 (the cubic Hermite) for the
+ * Rosenbrock pair */
+static void dense_ensure(dense_t *d) {
+  if (d->ready) return;
+  const int n = d->n;
+  const size_t nd = (size_t)n;
+  const double h = d->h, *y = d->y, *y1 = d->y1, *const *k = d->k;
+  double *dc = d->c;
+  int i;
+  NLG_SIMD for (i = 0; i < n; i++) {
+    double ydiff = y1[i] - y[i], bspl = h * k[1][i] - ydiff;
+    dc[i] = y[i]; dc[nd + i] = ydiff; dc[2 * nd + i] = bspl; dc[3 * nd + i] = -h * k[7][i] + ydiff - bspl;
+  }
+  if (d->kind) memset(dc + 4 * nd, 0, sizeof(double) * nd);
+  else if (d->d5)
+    for (i = 0; i < n; i++) dc[4 * nd + i] = d->d5[(size_t)i * (size_t)d->d5_stride];
+  else
+    NLG_SIMD for (i = 0; i < n; i++)
+      dc[4 * nd + i] = h * (D1 * k[1][i] + D3 * k[3][i] + D4 * k[4][i] + D5 * k[5][i] + D6 * k[6][i] + D7 * k[7][i]);
+  d->ready = 1;
+}
 
 /* Dormand-Prince: Hairer's coefficients r1..r5; a Rosenbrock step stores r5 = 0, which is
  * the cubic Hermite interpolant of (y0, h f0, y1, h f1) */
@@ -234,10 +280,11 @@ static void dense_state(const dense_t *d, int n, double th, double *x) {
 }
 
 /* extrema of the tracked states inside the accepted step [d->t, d->t + d->h] */
-static void record_extrema(nlg_run_t *r, const dense_t *d) {
+static void record_extrema(nlg_run_t *r, dense_t *d) {
   int n = r->n, e;
   double t_end = d->t + d->h;
   if (r->n_ext <= 0 || t_end < r->ext_t0) return;
+  dense_ensure(d);
   for (e = 0; e < r->n_ext; e++) {
     int i = r->ext_index[e], k;
     double grid[4] = {0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0};
@@ -270,8 +317,8 @@ static void record_extrema(nlg_run_t *r, const dense_t *d) {
   }
 }
 
-/* limits on a state vector: status or ST_OK */
-static int check_states(nlg_run_t *r, const double *x) {
+/* limits on a state vector: status or ST_OK (the reason in r) */
+static int check_states_at(nlg_run_t *r, const double *x) {
   int i;
   if (!all_finite(x, r->n)) { r->reason = R_NONFINITE; r->which = -1; return ST_DIVERGED; }
   for (i = 0; i < r->n; i++) {
@@ -283,6 +330,30 @@ static int check_states(nlg_run_t *r, const double *x) {
   return ST_OK;
 }
 
+/* check_states' bounds: the n_lim states with a finite bound, xlim_at[k] = i, and |x_i| <=
+ * xlim[k] iff check_states_at finds no fault there (min(b, factor b) for the bound b) */
+static void state_bounds(ctx_t *c) {
+  const nlg_run_t *r = c->r;
+  int i;
+  c->n_lim = 0;
+  for (i = 0; i < r->n; i++) {
+    double b = r->x_abs_max[i];
+    if (!isfinite(b)) continue;
+    c->xlim_at[c->n_lim] = i;
+    c->xlim[c->n_lim++] = dmin(b, r->divergence_factor * b);
+  }
+}
+
+/* check_states_at without a branch per state while nothing is wrong (every step and sample):
+ * a sum of x_i * 0 is NaN iff some x_i is not finite, then the bounded states */
+static int check_states(ctx_t *c, const double *x) {
+  double z = 0;
+  int i, bad = 0;
+  for (i = 0; i < c->n; i++) z += x[i] * 0.0;
+  for (i = 0; i < c->n_lim; i++) bad |= !(fabs(x[c->xlim_at[i]]) <= c->xlim[i]);
+  return (bad || z != 0) ? check_states_at(c->r, x) : ST_OK;
+}
+
 static int near_limits(const nlg_run_t *r, const double *x) {
   int i;
   for (i = 0; i < r->n; i++)
@@ -290,8 +361,24 @@ static int near_limits(const nlg_run_t *r, const double *x) {
   return 0;
 }
 
+/* the sampled outputs y [ny] at x (parameters c->p) */
+static void sampled_outputs(ctx_t *c, const double *x, double *y) {
+  const nlg_run_t *r = c->r;
+  int j;
+  if (!r->y_index) {
+    if (nlg_out_emitted) nlg_out(x, c->p, y);
+    else call3(&c->co, x, c->p, NULL, y);
+  } else if (nlg_out_one_n > 0) {
+    for (j = 0; j < r->ny; j++) nlg_out_one[r->y_index[j]](x, c->p, y + j);
+  } else {
+    if (nlg_out_emitted) nlg_out(x, c->p, c->yall);
+    else call3(&c->co, x, c->p, NULL, c->yall);
+    for (j = 0; j < r->ny; j++) y[j] = c->yall[r->y_index[j]];
+  }
+}
+
 /* write the samples inside (t, t + h]; returns a status (limits on states and outputs) */
-static int write_samples(ctx_t *c, const dense_t *d) {
+static int write_samples(ctx_t *c, dense_t *d) {
   nlg_run_t *r = c->r;
   int n = r->n;
   double t1 = d->t + d->h;
@@ -300,22 +387,22 @@ static int write_samples(ctx_t *c, const dense_t *d) {
     double ts = r->t_samples[k];
     if (ts > t1 * (1 + 1e-15) + 1e-300) break;
     double th = d->h > 0 ? (ts - d->t) / d->h : 1.0;
+    dense_ensure(d);
     if (th < 0) th = 0;
     if (th > 1) th = 1;
     double *xk = r->x_samples + k * n;
     dense_state(d, n, th, xk);
-    int st = check_states(r, xk);
+    int st = check_states(c, xk);
     if (st != ST_OK) { r->t_stop = ts; return st; }
     if (r->ny > 0) {
       double *yk = r->y_samples + k * r->ny;
       int j;
       params_at(c, ts);
-      if (nlg_out_emitted) nlg_out(xk, c->p, yk);
-      else call3(&c->co, xk, c->p, NULL, yk);
+      sampled_outputs(c, xk, yk);
       if (!all_finite(yk, r->ny)) { r->reason = R_NONFINITE; r->which = -2; r->t_stop = ts; return ST_DIVERGED; }
       for (j = 0; j < r->ny; j++) {
         if (yk[j] <= r->y_min[j]) {
-          r->reason = R_OUTPUT_LIMIT; r->which = j; r->value = yk[j]; r->t_stop = ts;
+          r->reason = R_OUTPUT_LIMIT; r->which = r->y_index ? r->y_index[j] : j; r->value = yk[j]; r->t_stop = ts;
           r->n_samples_done++;
           return ST_STATE_LIMIT;
         }
@@ -354,7 +441,7 @@ static double layer_limit(const nlg_run_t *r, const double *sb) {
 }
 
 /* a layer jumped by the step (sign change, both ends outside the layer): theta of the edge */
-static int layer_jumped(ctx_t *c, const dense_t *d, const double *sb0, const double *sb1, double *xt,
+static int layer_jumped(ctx_t *c, dense_t *d, const double *sb0, const double *sb1, double *xt,
                         double *vt, double *buf, double *theta) {
   nlg_run_t *r = c->r;
   int j, m = r->nsw, n = r->n, hit = 0;
@@ -366,6 +453,7 @@ static int layer_jumped(ctx_t *c, const dense_t *d, const double *sb0, const dou
     /* the step was not sized to the layer if it is longer than the layer at its rate */
     double a = 0.0, b = 1.0, sg = s0 > 0 ? 1.0 : -1.0;
     int it;
+    dense_ensure(d);
     for (it = 0; it < 14; it++) {
       double mth = 0.5 * (a + b);
       int i;
@@ -430,9 +518,6 @@ static const double A71 = 35.0 / 384.0, A73 = 500.0 / 1113.0, A74 = 125.0 / 192.
                     A76 = 11.0 / 84.0;
 static const double E1 = 71.0 / 57600.0, E3 = -71.0 / 16695.0, E4 = 71.0 / 1920.0, E5 = -17253.0 / 339200.0,
                     E6 = 22.0 / 525.0, E7 = -1.0 / 40.0;
-static const double D1 = -12715105075.0 / 11282082432.0, D3 = 87487479700.0 / 32700410799.0,
-                    D4 = -10690763975.0 / 1880347072.0, D5 = 701980252875.0 / 199316789632.0,
-                    D6 = -1453857185.0 / 822651844.0, D7 = 69997945.0 / 29380423.0;
 /* ROS4 (Hairer & Wanner, Solving ODEs II, sec. IV.7): L-stable order 4 with an L-stable
  * embedded order 3, 4 stages, 3 f evaluations (stage 4 reuses stage 3's). In the form
  * (I - h g J) K_i = h g f(t + a_i h, y + sum_j a_ij K_j) + g sum_j c_ij K_j + g g_i h^2 df/dt,
@@ -472,7 +557,7 @@ typedef struct {
   int st, use_layers, stiff, jac_ok, last_rejected, limited, clipped, bad, q_changed;
   long iasti, nonsti, slow_stiff, quiet_until, knot_next;
   int stiff_paid, backoff;     /* this stiff stretch reached STIFF_GAIN; stretches in a row that did not */
-  int vec_tail;                /* the vector step computed dc's fifth row and stiff_num, stiff_den */
+  int vec_tail;                /* the vector step computed dc's fifth row (d.d5) and stiff_num, stiff_den */
   double stiff_num, stiff_den; /* the stiffness test's sums over the states */
 } lane_t;
 
@@ -513,8 +598,9 @@ static int lane_open(lane_t *L, nlg_run_t *r, const double *x0, const double *p)
 
   int nsw = r->nsw, msw = nsw > 0 ? nsw : 1;
   size_t nd = (size_t)n;
-  L->mem = (double *)calloc(nd * 30 + (size_t)r->np + 9 * (size_t)msw + nd * nd * 2, sizeof(double));
-  L->piv = (int *)calloc(nd, sizeof(int));
+  size_t ny_all = (size_t)out_sparsity_out(0)[0];
+  L->mem = (double *)calloc(nd * 30 + (size_t)r->np + 9 * (size_t)msw + nd * nd * 2 + nd + ny_all + 1, sizeof(double));
+  L->piv = (int *)calloc(2 * nd, sizeof(int));  /* and check_states' xlim_at */
   L->side = (int *)calloc((size_t)msw, sizeof(int));  /* last side out of each layer */
   casadi_int nq = q_sparsity_out(0)[0];
   L->qv = (double *)calloc((size_t)(nq > 0 ? nq : 1), sizeof(double));
@@ -530,27 +616,29 @@ static int lane_open(lane_t *L, nlg_run_t *r, const double *x0, const double *p)
   L->f1 = m; m += nd; L->f2 = m; m += nd; L->ft = m; m += nd;  /* ft: df/dt under a schedule */
   c->p = m; m += r->np;
   L->sb0 = m; m += 3 * msw; L->sb1 = m; m += 3 * msw; L->sbt = m; m += 3 * msw;
-  L->J = m; m += nd * nd; L->W = m;
+  L->J = m; m += nd * nd; L->W = m; m += nd * nd; c->xlim = m; m += nd; c->yall = m;
   c->qv = L->qv;
+  c->xlim_at = L->piv + nd;
+  state_bounds(c);
   memcpy(c->p, p, sizeof(double) * (size_t)r->np);
   params_at(c, r->t0);
   call3(&c->cq, c->p, NULL, NULL, c->qv);  /* the parameter-only terms, once (no schedule) */
   memcpy(L->y, x0, sizeof(double) * nd);
 
   double *y = L->y, *k1 = L->k[1], *dc = L->dc;
-  L->d.c = dc;
+  L->d.c = dc; L->d.n = n; L->d.k = (const double *const *)L->k;
   L->t = r->t0; L->T = r->t_end;
   L->hmax = r->hmax > 0 ? r->hmax : (L->T - r->t0);
   L->st = ST_OK;
   /* the sample at t0 (if requested) */
   if (r->n_samples > 0 && r->t_samples[0] <= L->t) {
-    L->d.kind = 0; L->d.t = L->t; L->d.h = 0;
+    L->d.kind = 0; L->d.t = L->t; L->d.h = 0; L->d.ready = 1;
     for (i = 0; i < n; i++) { dc[i] = y[i]; dc[nd + i] = dc[2 * nd + i] = dc[3 * nd + i] = dc[4 * nd + i] = 0; }
     L->st = write_samples(c, &L->d);
     if (L->st != ST_OK) { lane_close(L); return 0; }
   }
   if (rhs(c, L->t, y, k1)) { L->st = ST_FAILED; r->reason = R_NONFINITE; r->which = -3; lane_close(L); return 0; }
-  L->st = check_states(r, y);
+  L->st = check_states(c, y);
   if (L->st != ST_OK) { lane_close(L); return 0; }
   /* initial step (Hairer's HINIT, simplified) */
   double h = r->h0;
@@ -601,7 +689,7 @@ static int lane_head(lane_t *L) {
   }
   if (t + h >= T || t + 1.01 * h >= T) { h = T - t; L->clipped = 1; }
   L->h = h;
-  if (h < HMIN_REL * fmax(fabs(t), 1.0)) {
+  if (h < HMIN_REL * dmax(fabs(t), 1.0)) {
     L->st = near_limits(r, L->y) ? ST_DIVERGED : ST_FAILED; r->reason = R_STEP_UNDERFLOW; lane_close(L); return 0;
   }
   L->bad = 0;
@@ -683,11 +771,13 @@ static void dp_stages_vec(lane_t *lanes, const int *idx, int m, vec_t *v) {
   const int n = v->n;
   int e, i, l, s;
   const double *h = v->h;
+  int any_sched = 0;
   for (e = 0; e < m; e++) {
     lane_t *L = &lanes[idx[e]];
     int c = idx[e];
     for (i = 0; i < n; i++) { v->y[i * nl + c] = L->y[i]; v->k[1][i * nl + c] = L->k[1][i]; }
     v->h[c] = L->h;
+    any_sched |= L->r->n_sched > 0;
     if (L->q_changed) {  /* a new run in this lane (or new parameter terms): its columns */
       for (i = 0; i < v->nq; i++) v->q[i * nl + c] = L->qv[i];
       for (i = 0; i < n; i++) v->atol[i * nl + c] = L->r->atol[i];
@@ -697,6 +787,9 @@ static void dp_stages_vec(lane_t *lanes, const int *idx, int m, vec_t *v) {
   }
   const double *Y = v->y, *K1 = v->k[1], *K2 = v->k[2], *K3 = v->k[3], *K4 = v->k[4], *K5 = v->k[5],
                *K6 = v->k[6], *K7 = v->k[7];
+  /* the finiteness of each lane's f over the six stages in vector ops: a sum of f_i * 0 is NaN
+     iff some f_i is infinite or NaN (IEEE: the product is not folded without -ffast-math) */
+  double zero_sum[NLG_MAX_LANES] = {0};
   for (s = 2; s <= 7; s++) {
     double *in = s == 6 ? v->ys : s == 7 ? v->y1 : v->x;
     switch (s) {  /* outside the state loop: one jump per stage, not one per state */
@@ -730,7 +823,7 @@ static void dp_stages_vec(lane_t *lanes, const int *idx, int m, vec_t *v) {
             in[i + l] = Y[i + l] + h[l] * (A71 * K1[i + l] + A73 * K3[i + l] + A74 * K4[i + l] + A75 * K5[i + l]
                                            + A76 * K6[i + l]);
     }
-    for (e = 0; e < m; e++) {  /* time-varying parameters: their terms at this stage's time */
+    for (e = 0; any_sched && e < m; e++) {  /* time-varying parameters: their terms at this stage's time */
       lane_t *L = &lanes[idx[e]];
       if (L->r->n_sched <= 0) continue;
       params_at(&L->c, L->t + DP_C[s] * L->h);
@@ -739,25 +832,23 @@ static void dp_stages_vec(lane_t *lanes, const int *idx, int m, vec_t *v) {
     }
     double *ks = v->k[s];
     nlg_rhs_lanes(in, v->q, ks, v->bad);
-    for (e = 0; e < m; e++) {
+    nlg_int any_bad = 0;
+    for (l = 0; l < nl; l++) any_bad |= v->bad[l];
+    for (e = 0; any_bad && e < m; e++) {
       lane_t *L = &lanes[idx[e]];
       int c = idx[e];
-      L->r->f_evals++;
       if (v->bad[c]) {  /* outside a lane kernel's range: the scalar f (libm) for this lane */
         for (i = 0; i < n; i++) L->xt[i] = in[i * nl + c];
         L->bad |= nlg_rhs(L->xt, L->qv, L->f1) != 0;
         for (i = 0; i < n; i++) ks[i * nl + c] = L->f1[i];
       }
     }
-    /* finiteness of each lane's f in vector ops: a sum of f_i * 0 is NaN iff some f_i is
-       infinite or NaN (IEEE: the product is not folded without -ffast-math) */
-    double zero_sum[NLG_MAX_LANES] = {0};
     for (i = 0; i < n; i++) {
       const int o = i * nl;
       NLG_SIMD for (l = 0; l < nl; l++) zero_sum[l] += ks[o + l] * 0.0;
     }
-    for (e = 0; e < m; e++) if (zero_sum[idx[e]] != 0.0) lanes[idx[e]].bad = 1;
   }
+  for (e = 0; e < m; e++) if (zero_sum[idx[e]] != 0.0) lanes[idx[e]].bad = 1;
   const double *Y1 = v->y1, *AT = v->atol;
   for (l = 0; l < nl; l++) v->ss[l] = 0;
   for (i = 0; i < n; i++) {
@@ -789,9 +880,11 @@ static void dp_stages_vec(lane_t *lanes, const int *idx, int m, vec_t *v) {
   for (e = 0; e < m; e++) {  /* back to the lane: what lane_tail reads */
     lane_t *L = &lanes[idx[e]];
     int c = idx[e];
-    double sn = v->ss[c], *d5 = L->dc + 4 * (size_t)n;
+    double sn = v->ss[c];
+    L->r->f_evals += 6;  /* stages 2..7 */
     L->errn = L->bad ? INFINITY : isfinite(sn) ? sn : INFINITY;
-    for (i = 0; i < n; i++) { L->y1[i] = Y1[i * nl + c]; L->k[7][i] = K7[i * nl + c]; d5[i] = v->d5[i * nl + c]; }
+    for (i = 0; i < n; i++) { L->y1[i] = Y1[i * nl + c]; L->k[7][i] = K7[i * nl + c]; }
+    L->d.d5 = v->d5 + c; L->d.d5_stride = nl;  /* read by lane_tail before the next vector step */
     L->stiff_num = v->num[c]; L->stiff_den = v->den[c];
     L->vec_tail = 1;
   }
@@ -824,7 +917,7 @@ static void ros4_attempt(lane_t *L) {
     call3(&c->cj, y, c->p, NULL, J);
     L->jac_ok = all_finite(J, n * n); L->jac_t = t;
     if (L->jac_ok && r->n_sched > 0) {  /* df/dt of the schedule (forward difference) */
-      double dt = 1e-7 * fmax(fabs(t), 1e-3);
+      double dt = 1e-7 * dmax(fabs(t), 1e-3);
       L->jac_ok = !rhs(c, t + dt, y, ft);
       for (i = 0; i < n; i++) ft[i] = (ft[i] - k1[i]) / dt;
     }
@@ -865,32 +958,25 @@ static int lane_tail(lane_t *L) {
   nlg_run_t *r = L->r;
   ctx_t *c = &L->c;
   int n = r->n, nsw = r->nsw, i;
-  size_t nd = (size_t)n;
   double t = L->t, T = L->T, h = L->h, errn = L->errn, hnew;
-  double *y = L->y, *y1 = L->y1, *ys = L->ys, *dc = L->dc, **k = L->k;
+  double *y = L->y, *y1 = L->y1, *ys = L->ys, **k = L->k;
   dense_t *d = &L->d;
   int stiff = L->stiff;
   if (!(errn <= 1.0)) {
     r->rejected++;
     if (!isfinite(errn)) hnew = 0.25 * h;
-    else if (!stiff) hnew = h / fmin(10.0, pow(errn, 0.2 - 0.04 * 0.75) / 0.9);
-    else hnew = h * fmax(0.2, 0.9 * pow(errn, -0.25));
+    else if (!stiff) hnew = h / dmin(10.0, pow(errn, 0.2 - 0.04 * 0.75) / 0.9);
+    else hnew = h * dmax(0.2, 0.9 * pow(errn, -0.25));
     L->last_rejected = 1;
     L->h = hnew;
     return 1;
   }
-  /* accepted by the error test: dense output, layer check, samples, extrema */
+  /* accepted by the error test: dense output (on first use), layer check, samples, extrema */
   d->t = t; d->h = h;
-  /* r1..r4 from (y, h f(y), y1, h f(y1)); r5 = 0 (the cubic Hermite) for the Rosenbrock pair */
   d->kind = stiff;
-  NLG_SIMD for (i = 0; i < n; i++) {
-    double ydiff = y1[i] - y[i], bspl = h * k[1][i] - ydiff;
-    dc[i] = y[i]; dc[nd + i] = ydiff; dc[2 * nd + i] = bspl; dc[3 * nd + i] = -h * k[7][i] + ydiff - bspl;
-  }
-  if (stiff) memset(dc + 4 * nd, 0, sizeof(double) * nd);
-  else if (!L->vec_tail)  /* (else the vector step wrote it) */
-    NLG_SIMD for (i = 0; i < n; i++)
-      dc[4 * nd + i] = h * (D1 * k[1][i] + D3 * k[3][i] + D4 * k[4][i] + D5 * k[5][i] + D6 * k[6][i] + D7 * k[7][i]);
+  d->ready = 0;
+  d->y = y; d->y1 = y1;
+  if (stiff || !L->vec_tail) d->d5 = NULL;  /* (else the vector step set it) */
   if (L->use_layers) {
     switching(c, t + h, y1, k[7], L->sb1);
     double th;
@@ -947,15 +1033,17 @@ static int lane_tail(lane_t *L) {
   r->steps++;
   if (d->kind == 1) r->stiff_steps++;
   t = (L->clipped ? T : t + h);
-  if (r->n_sched > 0 && L->knot_next < r->n_knots && fabs(t - r->knot_t[L->knot_next]) <= 1e-14 * fmax(1.0, fabs(t)))
+  if (r->n_sched > 0 && L->knot_next < r->n_knots && fabs(t - r->knot_t[L->knot_next]) <= 1e-14 * dmax(1.0, fabs(t)))
     t = r->knot_t[L->knot_next];
   L->t = t;
-  memcpy(y, y1, sizeof(double) * nd);
-  memcpy(k[1], k[7], sizeof(double) * nd);  /* FSAL (both methods) */
-  if (L->use_layers) memcpy(L->sb0, L->sb1, sizeof(double) * 3 * (size_t)nsw);
+  /* y <- y1 and k1 <- k7 (FSAL, both methods), the switching outputs sb0 <- sb1: by swapping
+     the arrays (their other halves are written before they are read again) */
+  L->y = y1; L->y1 = y;
+  double *kt = k[1]; k[1] = k[7]; k[7] = kt;
+  double *st0 = L->sb0; L->sb0 = L->sb1; L->sb1 = st0;
   if (st != ST_OK) { L->st = st; lane_close(L); return 0; }
   r->t_stop = t;
-  st = check_states(r, y);
+  st = check_states(c, L->y);
   if (st != ST_OK) { L->st = st; lane_close(L); return 0; }
   /* PI control (Hairer's dopri5, beta = 0.04) or elementary control for the 4(3) Rosenbrock pair */
   double fac;
@@ -963,18 +1051,18 @@ static int lane_tail(lane_t *L) {
     /* Hairer's PI controller, err^0.17 / facold^0.04, in logarithms: one log and one exp per
        step instead of two pow (the pow calls were 5 % of a map's time) (glibc's log and exp:
        the inline kernels of kernels.h, with their divisions, measured slower here) */
-    double lg = log(fmax(errn, 1e-10));
+    double lg = log(dmax(errn, 1e-10));
     fac = exp((0.2 - 0.04 * 0.75) * lg - 0.04 * L->log_facold);
-    fac = fmax(0.1, fmin(5.0, fac / 0.9));
+    fac = dmax(0.1, dmin(5.0, fac / 0.9));
     hnew = h / fac;
     L->log_facold = lg > LOG_ERR_FLOOR ? lg : LOG_ERR_FLOOR;
   } else {
-    fac = 0.9 * pow(fmax(errn, 1e-10), -0.25);
-    hnew = h * fmin(5.0, fmax(0.2, fac));
+    fac = 0.9 * pow(dmax(errn, 1e-10), -0.25);
+    hnew = h * dmin(5.0, dmax(0.2, fac));
   }
   if (L->last_rejected && hnew > h) hnew = h;
   L->last_rejected = 0;
-  if (L->limited || L->clipped || L->h_keep > 0) hnew = fmax(hnew, L->hctrl);
+  if (L->limited || L->clipped || L->h_keep > 0) hnew = dmax(hnew, L->hctrl);
   L->h_keep = 0;  /* resume the controller's step after a layer */
   if (hnew > L->hmax) hnew = L->hmax;
   /* back from the implicit method when its steps are no longer than the explicit ones */
@@ -984,7 +1072,7 @@ static int lane_tail(lane_t *L) {
       L->backoff = L->stiff_paid ? 0 : (L->backoff < STIFF_BACKOFF_MAX ? L->backoff + 1 : L->backoff);
       L->stiff = 0; L->slow_stiff = 0; L->quiet_until = r->steps + ((long)STIFF_QUIET << L->backoff);
       L->log_facold = LOG_ERR_FLOOR;
-      hnew = fmin(hnew, L->h_explicit);
+      hnew = dmin(hnew, L->h_explicit);
     }
   }
   L->h = hnew;

@@ -18,6 +18,8 @@ from nlgshimmy.codegen import build, targets
 from nlgshimmy.model import model_names
 
 _D = ctypes.POINTER(ctypes.c_double)
+#: an entry of nlg_out_one (each output alone): int (*)(const double *x, const double *p, double *y)
+_OUT_ONE = ctypes.CFUNCTYPE(ctypes.c_int, _D, _D, _D)
 
 
 def _levels_here() -> list[str]:
@@ -93,7 +95,8 @@ def test_lane_rhs_gives_the_scalar_bits_at_every_level(compiled, lane_libraries,
 def test_emitted_switching_and_outputs_equal_casadis(compiled, lane_libraries, rng, name):
     """The run driver's emitted nlg_sw (every step) and nlg_out (every sample), with the inline
     kernels, equal CasADi's sw and out (libm) to 1e-14 of each output's scale at random states
-    of every model."""
+    of every model; each output alone (nlg_out_one[j], for runs that keep a few) equals
+    nlg_out's element j bit for bit."""
     from model_points import random_point
 
     m = compiled(name)
@@ -109,6 +112,12 @@ def test_emitted_switching_and_outputs_equal_casadis(compiled, lane_libraries, r
         y = np.zeros(max(y_ref.size, 1))
         assert lib.nlg_out(x.ctypes.data_as(_D), p.ctypes.data_as(_D), y.ctypes.data_as(_D)) == 0
         np.testing.assert_allclose(y[:y_ref.size], y_ref, rtol=1e-14, atol=1e-14 * np.abs(y_ref).max())
+        assert ctypes.c_int.in_dll(lib, "nlg_out_one_n").value == y_ref.size
+        one = (_OUT_ONE * y_ref.size).in_dll(lib, "nlg_out_one")
+        for j in range(y_ref.size):
+            yj = np.full(1, np.nan)
+            assert one[j](x.ctypes.data_as(_D), p.ctypes.data_as(_D), yj.ctypes.data_as(_D)) == 0
+            assert yj[0] == y[j] or (np.isnan(yj[0]) and np.isnan(y[j]))
         s_ref = np.asarray(sw(x, p, v)).ravel()
         if s_ref.size:
             s = np.zeros(s_ref.size)
@@ -279,3 +288,31 @@ def test_sample_blocks_are_reused_only_when_no_result_holds_them(compiled):
     for r, (x, y) in zip(again, copies, strict=True):
         np.testing.assert_array_equal(r.x, x)
         np.testing.assert_array_equal(r.y, y)
+
+
+def test_runs_that_keep_a_few_outputs_equal_full_runs(compiled):
+    """simulate_many(outputs=...) (a map's runs: the metrics' outputs and the limited ones)
+    evaluates only those at the samples: the run, its kept outputs and its metrics equal the
+    run that keeps all 16, bit for bit; an output limit reached is reported by its name."""
+    from nlgshimmy.analysis.nonlinear.metrics import METRIC_OUTPUTS
+
+    m = compiled("coulomb9")
+    P = _grid(m, [20.0, 72.9], [5e4, 2e5])
+    opts = SimulationOptions(t_end=4.0, window=1.0)
+    names = list(m.output_names)
+    for full, few in zip(simulate_many(m, P, opts), simulate_many(m, P, opts, outputs=METRIC_OUTPUTS),
+                         strict=True):
+        assert few.output_names == ["lg", "gas_margin"] and few.y.shape == (2, full.t.size)
+        assert few.output_units == [m.entry.output_units[names.index(k)] for k in few.output_names]
+        assert few.counters == full.counters and few.status == full.status
+        np.testing.assert_array_equal(few.x, full.x)
+        np.testing.assert_array_equal(few.y, full.y[[names.index("lg"), names.index("gas_margin")]])
+        np.testing.assert_array_equal(few.metrics().values(), full.metrics().values())
+    tight = SimulationOptions(t_end=4.0, window=1.0,
+                              limits=StateLimits(output_min={"gas_margin": 0.99, "F_tyre": -1.0}))
+    full, few = (simulate_many(m, P[:1], tight, outputs=o)[0] for o in (None, ["delta_star"]))
+    assert few.output_names == ["delta_star", "F_tyre", "gas_margin"]
+    assert full.status == few.status == "state-limit" and "output gas_margin reached" in few.message
+    assert few.message == full.message and few.t_stop == full.t_stop
+    with pytest.raises(ValueError, match=r"outputs: \['nope'\] are not outputs of coulomb9"):
+        simulate_many(m, P[:1], opts, outputs=["nope"])

@@ -25,6 +25,7 @@ import json
 import math
 import os
 import sys
+import threading
 import uuid
 import zipfile
 from dataclasses import asdict, dataclass
@@ -36,7 +37,15 @@ from ..compiled import CompiledModel
 from .attractors import AttractorTolerance, Start, attractor_arrays, with_primary
 from .file_attrs import common_attrs, flat_attrs, options_from_attrs
 from .history import STATUSES
-from .metrics import CLASSES, METRIC_DESCRIPTIONS, METRIC_NAMES, METRIC_UNITS, NO_SHIMMY, MetricOptions
+from .metrics import (
+    CLASSES,
+    METRIC_DESCRIPTIONS,
+    METRIC_NAMES,
+    METRIC_OUTPUTS,
+    METRIC_UNITS,
+    NO_SHIMMY,
+    MetricOptions,
+)
 from .run_driver import COUNTER_NAMES, batch_lanes
 from .simulate import SimulationOptions, simulate_many
 from .sweep_backends import ChunkFailure, make_backend
@@ -148,8 +157,11 @@ def compute_chunk(manifest: str, chunk_id: int, P: np.ndarray, sim: SimulationOp
                     "start_status": np.zeros((k, n), np.int8),
                     "start_classification": np.zeros((k, n), np.int8),
                     "start_n_steps": np.zeros((k, n), np.int64)})
+    order = longest_first(model, P)
     for j, start in enumerate(runs):  # the points of a start together: SIMD lanes (simulate_many)
-        for i, r in enumerate(simulate_many(model, P, start.options(sim))):
+        # only the outputs the metrics read (and the limited ones) are evaluated at the samples
+        done = simulate_many(model, P[order], start.options(sim), outputs=METRIC_OUTPUTS)
+        for i, r in zip(order.tolist(), done, strict=True):
             m = r.metrics(met)
             if starts:
                 out["start_metrics"][i, j] = m.values()
@@ -165,6 +177,17 @@ def compute_chunk(manifest: str, chunk_id: int, P: np.ndarray, sim: SimulationOp
             for c in MAP_COUNTERS:
                 out[f"n_{c}"][i] = r.counters.get(c, 0)
     return out
+
+
+def longest_first(model: CompiledModel, P: np.ndarray) -> np.ndarray:
+    """The order in which a task's points enter the SIMD lanes: decreasing Fz (ties in their
+    order). A run's steps grow with Fz (coulomb9's 50 x 50 map: ~15,000 at 10 kN, 25,000-37,000
+    at 200 kN), and a task's lanes drain with its last runs: the longest ones first leave short
+    ones for the end (the drain's extra lane steps at 128 points a task: 3.1 % in the points'
+    order, 0.4 % in this one). Each run's result does not depend on its lane neighbours."""
+    if "Fz" not in model.param_names:
+        return np.arange(P.shape[0])
+    return np.argsort(-P[:, model.param_names.index("Fz")], kind="stable")
 
 
 FAILED = STATUSES.index("failed")
@@ -358,6 +381,8 @@ def _compute(plan: MapPlan, store: PartialStore | None, workers: int, scheduler:
     done = store.load(plan.n_points) if store else {}
     missing = np.array([i for i in range(plan.n_points) if i not in done], dtype=np.int64)
     failures: list[str] = []
+    warm = threading.Thread(target=_warm_up_xarray, name="xarray warm-up", daemon=True)
+    warm.start()  # while the points run, not after them
     if missing.size:
         n_par = max(workers, 1)
         cs = chunk_size or auto_chunk_size(missing.size, n_par, batch_lanes(plan.model))
@@ -382,10 +407,19 @@ def _compute(plan: MapPlan, store: PartialStore | None, workers: int, scheduler:
         finally:
             bar.close()
             backend.close()
+    warm.join()
     shimmy = ShimmyMap(_assemble(plan, done))
     shimmy.n_computed = int(missing.size)
     shimmy.failures = failures
     return shimmy
+
+
+def _warm_up_xarray() -> None:
+    """Imports xarray and the pandas indexes behind a Dataset's coordinates: ~0.7 s (of a
+    50 x 50 map's ~14 s on 2 workers) that would otherwise follow the last point."""
+    import xarray as xr
+
+    xr.Dataset({"a": ("x", np.zeros(1))}, coords={"x": ("x", np.zeros(1))})
 
 
 #: most points per task: what a resume can lose, and ~150 MB of one start's samples at the

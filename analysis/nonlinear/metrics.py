@@ -56,6 +56,8 @@ ONSET = ("growing", "onset")
 #: a decaying response never rose above this factor x the start's angle (allowance for the first
 #: swing)
 DECAY_PEAK_FACTOR = 1.1
+#: the outputs :func:`response_metrics` reads (a run kept only for its metrics need no others)
+METRIC_OUTPUTS = ("lg",)
 #: metric names in the order of :meth:`ResponseMetrics.values`
 METRIC_NAMES = ("psi_amp", "delta_amp", "delta_star_amp", "beta_amp", "beta_star_amp",
                 "eta_amp", "eta_mean", "frequency", "growth_rate", "eta_rate")

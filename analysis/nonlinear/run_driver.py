@@ -42,6 +42,7 @@ class _Run(ctypes.Structure):
         ("max_steps", ctypes.c_long), ("stiff_mode", ctypes.c_int), ("layers", ctypes.c_int),
         ("layer_margin", ctypes.c_double), ("layer_step", ctypes.c_double),
         ("n_samples", ctypes.c_long), ("t_samples", _D), ("x_samples", _D), ("y_samples", _D),
+        ("y_index", _I),
         ("x_abs_max", _D), ("divergence_factor", ctypes.c_double), ("y_min", _D),
         ("n_ext", ctypes.c_int), ("ext_index", _I), ("ext_t0", ctypes.c_double),
         ("ext_cap", ctypes.c_long), ("ext_t", _D), ("ext_x", _D), ("ext_count", _L),
@@ -108,7 +109,8 @@ class DriverSettings:
     t_samples: np.ndarray = field(default_factory=lambda: np.zeros(0))
     x_abs_max: np.ndarray | None = None  # [n], inf: unbounded
     divergence_factor: float = 10.0
-    y_min: np.ndarray | None = None      # [ny], -inf: unbounded
+    y_min: np.ndarray | None = None      # [ny] (of the sampled outputs), -inf: unbounded
+    outputs: tuple[int, ...] | None = None  # the model's outputs sampled, by index (None: all)
     ext_states: tuple[int, ...] = ()
     ext_t0: float = math.inf
     ext_cap: int = 0
@@ -122,7 +124,7 @@ class DriverResult:
 
     t: np.ndarray
     x: np.ndarray                    # [n, k]
-    y: np.ndarray                    # [ny, k]
+    y: np.ndarray                    # [ny, k] the sampled outputs (DriverSettings.outputs)
     status: str
     reason: str                      # one of REASONS
     which: int
@@ -140,9 +142,10 @@ class _Buffers:
     """One run's ``_Run`` record and the arrays it points into (they must outlive the call)."""
 
     def __init__(self, model, s: DriverSettings, inputs=None, samples=None):
-        n, npar, ny = model.n_states, model.n_params, len(model.output_names)
+        n, npar = model.n_states, model.n_params
         nsw = len(getattr(model.entry, "switching_names", []) or [])
-        self.ny = ny
+        self.y_index = sampled_outputs(model, s)
+        self.ny = ny = len(model.output_names) if self.y_index is None else self.y_index.size
         self.ts = ts = np.ascontiguousarray(s.t_samples, dtype=float)
         k = ts.size
         # samples: (xs [k, n], ys [k, max(ny, 1)]) from run_many's reused block, else the run's own
@@ -163,6 +166,7 @@ class _Buffers:
             stiff_mode=STIFF_MODES[s.stiff_mode], layers=int(bool(s.layers)),
             layer_margin=float(s.layer_margin), layer_step=float(s.layer_step), n_samples=k,
             t_samples=_ptr(ts), x_samples=_ptr(self.xs), y_samples=_ptr(self.ys),
+            y_index=_ptr(self.y_index, _I),
             x_abs_max=_ptr(self.xmax), divergence_factor=float(s.divergence_factor),
             y_min=_ptr(self.ymin), n_ext=self.ext_idx.size, ext_index=_ptr(self.ext_idx, _I),
             ext_t0=float(s.ext_t0), ext_cap=cap, ext_t=_ptr(self.ext_t), ext_x=_ptr(self.ext_x),
@@ -225,7 +229,7 @@ def run_many(model, P: np.ndarray, X0: np.ndarray, s) -> list[DriverResult]:
         raise ValueError(f"run_many: {len(settings)} settings for {k} runs")
     if k == 0:
         return []
-    blocks = _sample_blocks(model, [int(np.size(si.t_samples)) for si in settings])
+    blocks = _sample_blocks(model, [(int(np.size(si.t_samples)), _n_sampled(model, si)) for si in settings])
     bufs = [_Buffers(model, si, samples=blk) for si, blk in zip(settings, blocks, strict=True)]
     records = (_Run * k)(*(b.record for b in bufs))
     lib.nlg_run_batch(records, ctypes.c_long(k), _ptr(X0), _ptr(P))
@@ -238,33 +242,51 @@ _POOL = threading.local()
 POOL_MAX_BYTES = 256e6
 
 
-def _sample_blocks(model, sizes: list[int]) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Each run's sample arrays (xs [k_i, n], ys [k_i, max(ny, 1)]) as slices of one block,
-    the block of this thread's previous batch when nothing refers to it any more (its results,
-    views into it, are gone) and it is large enough, else a new one that is kept for the next.
+def sampled_outputs(model, s: DriverSettings) -> np.ndarray | None:
+    """The indices of the outputs a run with settings ``s`` samples (np.intc), None for all."""
+    if s.outputs is None:
+        return None
+    idx = np.ascontiguousarray(s.outputs, dtype=np.intc)
+    ny = len(model.output_names)
+    if idx.ndim != 1 or np.any(idx < 0) or np.any(idx >= ny) or np.unique(idx).size != idx.size:
+        raise ValueError(f"DriverSettings.outputs = {s.outputs!r}: distinct output indices in [0, {ny}) "
+                         f"of {model.name}'s outputs {model.output_names} are needed")
+    return idx
 
-    A map's runs write ~1.2 MB of samples each: fresh memory for every batch cost page faults
+
+def _n_sampled(model, s: DriverSettings) -> int:
+    return len(model.output_names) if s.outputs is None else len(s.outputs)
+
+
+def _sample_blocks(model, sizes: list[tuple[int, int]]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each run's sample arrays (xs [k_i, n], ys [k_i, max(ny_i, 1)]) for ``sizes`` [(k_i, ny_i)]
+    (samples, sampled outputs) as slices of one block, the block of this thread's previous batch
+    when nothing refers to it any more (its results, views into it, are gone) and it is large
+    enough, else a new one that is kept for the next.
+
+    A map's runs write ~0.5 MB of samples each: fresh memory for every batch cost page faults
     and the kernel's zeroing of each page (a 512-run batch took 25 % longer than four of 128;
     page faults per run in lanes 138 -> 18-19, bench/bench_map.py). The results' arrays stay views:
     a block in use by any of them is never handed out again."""
-    n, ny = model.n_states, max(len(model.output_names), 1)
-    total = sum(sizes)
+    n = model.n_states
+    nx = sum(k for k, _ in sizes) * n
+    ny = sum(k * max(m, 1) for k, m in sizes)
     cached = getattr(_POOL, "blocks", None)
-    key = (n, ny)
     xs = ys = None
-    if cached is not None and cached[0] == key and cached[1].shape[0] >= total:
+    if cached is not None and cached[0] == n and cached[1].size >= nx and cached[2].size >= ny:
         # free: referenced only by this cache (2: the cache's tuple and getrefcount's argument;
         # every view, e.g. a result's samples, holds the block as its base and adds one)
         if sys.getrefcount(cached[1]) == 2 and sys.getrefcount(cached[2]) == 2:
             xs, ys = cached[1], cached[2]
     if xs is None:
-        xs, ys = np.zeros((total, n)), np.zeros((total, ny))
+        xs, ys = np.zeros(nx), np.zeros(ny)
         if xs.nbytes + ys.nbytes <= POOL_MAX_BYTES:  # a larger block is not held after its batch
-            _POOL.blocks = (key, xs, ys)
-    blocks, at = [], 0
-    for k in sizes:
-        blocks.append((xs[at:at + k], ys[at:at + k]))
-        at += k
+            _POOL.blocks = (n, xs, ys)
+    blocks, ax, ay = [], 0, 0
+    for k, m in sizes:
+        m = max(m, 1)
+        blocks.append((xs[ax:ax + k * n].reshape(k, n), ys[ay:ay + k * m].reshape(k, m)))
+        ax, ay = ax + k * n, ay + k * m
     return blocks
 
 

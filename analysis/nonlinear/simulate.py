@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 import sys
 import threading
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 
 import casadi as ca
@@ -445,8 +446,23 @@ def sample_times(opts: SimulationOptions) -> np.ndarray:
     return np.concatenate(pieces)
 
 
-def _driver_settings(model: CompiledModel, opts: SimulationOptions):
-    """The run routine's settings for ``opts`` (tolerances, limits, samples, extrema)."""
+def sampled_output_indices(model: CompiledModel, opts: SimulationOptions,
+                           outputs: Sequence[str] | None) -> tuple[int, ...] | None:
+    """The model's output indices a run keeps: ``outputs`` (names) and those with a limit in
+    ``opts.limits.output_min``, in the model's order; None for all (``outputs`` None)."""
+    if outputs is None:
+        return None
+    names = model.output_names
+    unknown = [o for o in outputs if o not in names]
+    if unknown:
+        raise ValueError(f"outputs: {unknown} are not outputs of {model.name}; it has {names}")
+    keep = set(outputs) | {o for o in opts.limits.output_min if o in names}
+    return tuple(i for i, o in enumerate(names) if o in keep)
+
+
+def _driver_settings(model: CompiledModel, opts: SimulationOptions, outputs: tuple[int, ...] | None = None):
+    """The run routine's settings for ``opts`` (tolerances, limits, samples, extrema), sampling
+    the outputs of index ``outputs`` (None: all)."""
     from . import run_driver
 
     names = model.state_names
@@ -460,10 +476,11 @@ def _driver_settings(model: CompiledModel, opts: SimulationOptions):
     for name, bound in lim.state_abs_max.items():
         if name in names:
             xmax[names.index(name)] = bound
-    ymin = np.full(max(len(model.output_names), 1), -np.inf)
+    kept = list(model.output_names) if outputs is None else [model.output_names[i] for i in outputs]
+    ymin = np.full(max(len(kept), 1), -np.inf)
     for name, lo in lim.output_min.items():
-        if name in model.output_names:
-            ymin[model.output_names.index(name)] = lo
+        if name in kept:
+            ymin[kept.index(name)] = lo
     ext = tuple(names.index(s) for s in EXTREMA_STATES if s in names)
     n_pieces = max(1, math.ceil(opts.t_end / opts.segment - 1e-9))
     return run_driver.DriverSettings(
@@ -471,7 +488,7 @@ def _driver_settings(model: CompiledModel, opts: SimulationOptions):
         stiff_mode=opts.stiffness, layers=opts.layers, layer_margin=opts.layer_margin,
         layer_step=opts.layer_step, t_samples=sample_times(opts), x_abs_max=xmax,
         divergence_factor=lim.divergence_factor, y_min=ymin, ext_states=ext,
-        ext_t0=opts.t_end - opts.window, ext_cap=int(opts.window * 4000) + 64)
+        ext_t0=opts.t_end - opts.window, ext_cap=int(opts.window * 4000) + 64, outputs=outputs)
 
 
 def _generated_result(model: CompiledModel, p: np.ndarray, r, opts: SimulationOptions, settings,
@@ -479,12 +496,17 @@ def _generated_result(model: CompiledModel, p: np.ndarray, r, opts: SimulationOp
     names = model.state_names
     message = _driver_message(model, r, opts, settings)
     extrema = {names[i]: v for i, v in r.extrema.items()}
-    return SimulationResult(model.name, list(names), list(model.output_names), r.t, r.x, r.y, r.status,
-                            r.t_stop, opts.t_end - opts.window, message, p.copy(),
+    kept = None if settings.outputs is None else list(settings.outputs)
+    return SimulationResult(model.name, list(names), _pick(list(model.output_names), kept), r.t, r.x, r.y,
+                            r.status, r.t_stop, opts.t_end - opts.window, message, p.copy(),
                             list(model.param_names), opts,
-                            inputs=inputs if hasattr(inputs, "at") else None, **_model_info(model),
+                            inputs=inputs if hasattr(inputs, "at") else None, **_model_info(model, kept),
                             integrator="generated",
                             counters=r.counters, extrema=extrema)
+
+
+def _pick(values: list, index: list[int] | None) -> list:
+    return values if index is None else [values[i] for i in index]
 
 
 def _simulate_generated(model: CompiledModel, p: np.ndarray, x0: np.ndarray, opts: SimulationOptions,
@@ -498,13 +520,16 @@ def _simulate_generated(model: CompiledModel, p: np.ndarray, x0: np.ndarray, opt
 
 
 def simulate_many(model: CompiledModel, P, options=None,
-                  max_memory: float = DEFAULT_MAX_MEMORY, x0=None) -> list[SimulationResult]:
+                  max_memory: float = DEFAULT_MAX_MEMORY, x0=None,
+                  outputs: Sequence[str] | None = None) -> list[SimulationResult]:
     """:func:`simulate` at each row of P [k, np] from its default start, or from row i of
     ``x0`` [k, n] (the states, SI units; e.g. where earlier runs ended); ``options``: one
     SimulationOptions for every row or a sequence of k (e.g. one per start). The runs of the
     generated integrator advance together in SIMD lanes (:func:`.run_driver.run_many`): each
     result is the one :func:`simulate` gives, bit for bit. Rows with the CVODES integrator run
-    one :func:`simulate` each. ``max_memory`` [B] bounds each run's samples."""
+    one :func:`simulate` each. ``max_memory`` [B] bounds each run's samples. ``outputs``: the
+    names of the outputs the generated runs keep (with those that have a limit; e.g.
+    metrics.METRIC_OUTPUTS for a map), None for all; the others are not evaluated."""
     from . import run_driver
 
     P = np.atleast_2d(np.asarray(P, dtype=float))
@@ -529,7 +554,7 @@ def simulate_many(model: CompiledModel, P, options=None,
             continue
         if id(opts) not in known:
             check_memory(model, opts, max_memory)
-            known[id(opts)] = _driver_settings(model, opts)
+            known[id(opts)] = _driver_settings(model, opts, sampled_output_indices(model, opts, outputs))
         try:
             starts.append(initial_state(model, p, opts.psi0, opts.start, opts.delta0)
                           if x0 is None else x0[i].copy())
@@ -588,15 +613,17 @@ def _not_started(model: CompiledModel, p: np.ndarray, opts: SimulationOptions, w
                             integrator=opts.integrator)
 
 
-def _model_info(model: CompiledModel) -> dict[str, list[str]]:
-    """state_units / output_units / state and output descriptions (from its manifest),
-    model_hash and family of a compiled model."""
+def _model_info(model: CompiledModel, outputs: list[int] | None = None) -> dict[str, list[str]]:
+    """state_units / output_units / state and output descriptions (from its manifest; of the
+    outputs of index ``outputs``, None: all), model_hash and family of a compiled model."""
     entry = getattr(model, "entry", None)
+    units = list(getattr(entry, "output_units", []) or [])
+    texts = list(getattr(entry, "output_descriptions", []) or [])
     return {"state_units": list(getattr(model, "state_units", [])),
-            "output_units": list(getattr(entry, "output_units", []) or []),
+            "output_units": _pick(units, outputs) if units else units,
             "model_hash": getattr(model, "hash", ""), "family": getattr(model, "family", ""),
             "state_descriptions": list(getattr(entry, "state_descriptions", []) or []),
-            "output_descriptions": list(getattr(entry, "output_descriptions", []) or [])}
+            "output_descriptions": _pick(texts, outputs) if texts else texts}
 
 
 def _first_line(exc: Exception) -> str:
