@@ -382,11 +382,13 @@ def _compute(plan: MapPlan, store: PartialStore | None, workers: int, scheduler:
     missing = np.array([i for i in range(plan.n_points) if i not in done], dtype=np.int64)
     failures: list[str] = []
     warm = threading.Thread(target=_warm_up_xarray, name="xarray warm-up", daemon=True)
-    warm.start()  # while the points run, not after them
+    n_par = max(workers, 1)
     if missing.size:
-        n_par = max(workers, 1)
         cs = chunk_size or auto_chunk_size(missing.size, n_par, batch_lanes(plan.model))
         pieces = [missing[i:i + cs] for i in range(0, missing.size, cs)]
+        pending = len(pieces)
+        if n_par == 1 or pending < n_par:  # (one worker runs in this process: the warm-up on another core)
+            warm.start()
         backend = make_backend(workers, scheduler, dask_local, timeout)
         extra = plan.task_args()
         tasks = ((cid, plan.point_params(idx), plan.sim, plan.met, *extra) for cid, idx in enumerate(pieces))
@@ -394,6 +396,9 @@ def _compute(plan: MapPlan, store: PartialStore | None, workers: int, scheduler:
                    desc=desc or f"{plan.model.name} map", disable=not progress, smoothing=0.1)
         try:
             for cid, outcome in backend.run(_task(), manifest_path(plan.model), tasks):
+                pending -= 1
+                if pending < n_par and warm.ident is None:
+                    warm.start()  # a worker is idle from now on: its core imports xarray
                 if isinstance(outcome, ChunkFailure):  # not saved: its points are retried on resume
                     failures.append(f"{_points_text(plan, pieces[cid])}: {outcome.message}")
                     outcome = _failed_records(len(pieces[cid]), plan)
@@ -407,6 +412,8 @@ def _compute(plan: MapPlan, store: PartialStore | None, workers: int, scheduler:
         finally:
             bar.close()
             backend.close()
+    if warm.ident is None:
+        warm.start()
     warm.join()
     shimmy = ShimmyMap(_assemble(plan, done))
     shimmy.n_computed = int(missing.size)
@@ -416,7 +423,8 @@ def _compute(plan: MapPlan, store: PartialStore | None, workers: int, scheduler:
 
 def _warm_up_xarray() -> None:
     """Imports xarray and the pandas indexes behind a Dataset's coordinates: ~0.7 s (of a
-    50 x 50 map's ~14 s on 2 workers) that would otherwise follow the last point."""
+    50 x 50 map's ~12 s on 2 workers) that would otherwise follow the last point. :func:`_compute`
+    runs it once the task queue is empty and a worker idles (the map's other tasks still run)."""
     import xarray as xr
 
     xr.Dataset({"a": ("x", np.zeros(1))}, coords={"x": ("x", np.zeros(1))})
