@@ -559,6 +559,7 @@ typedef struct {
   int stiff_paid, backoff;     /* this stiff stretch reached STIFF_GAIN; stretches in a row that did not */
   int vec_tail;                /* the vector step computed dc's fifth row (d.d5) and stiff_num, stiff_den */
   double stiff_num, stiff_den; /* the stiffness test's sums over the states */
+  int y1_in_bounds;            /* the vector step found y1 within check_states' bounds */
 } lane_t;
 
 static const double HMIN_REL = 1e-14;
@@ -742,7 +743,8 @@ typedef struct {
   int n, nq;                       /* nl = NLG_LANES columns */
   double *q;                       /* [nq nl] the parameter terms */
   double *y, *k[8], *x, *ys, *y1;  /* [n nl] each (k[1..7]); x: the input of stages 2-5 */
-  double *atol, *d5;               /* [n nl]; d5: the dense output's fifth coefficient row */
+  double *atol, *d5, *xlim;        /* [n nl]; d5: the dense output's fifth coefficient row; xlim:
+                                      check_states' bounds per state (DBL_MAX: none) */
   double h[NLG_MAX_LANES], rtol[NLG_MAX_LANES], ss[NLG_MAX_LANES];
   double num[NLG_MAX_LANES], den[NLG_MAX_LANES];  /* the stiffness test's sums */
   nlg_int bad[NLG_MAX_LANES];
@@ -754,12 +756,12 @@ static int vec_init(vec_t *v, int n, int nq) {
   memset(v, 0, sizeof *v);
   v->n = n; v->nq = nq;
   size_t sz = (size_t)n * (size_t)nl;
-  double *mem = (double *)calloc(sz * 13 + (size_t)(nq > 0 ? nq : 1) * (size_t)nl, sizeof(double));
+  double *mem = (double *)calloc(sz * 14 + (size_t)(nq > 0 ? nq : 1) * (size_t)nl, sizeof(double));
   if (!mem) return 0;
   v->y = mem; mem += sz;
   for (j = 1; j <= 7; j++) { v->k[j] = mem; mem += sz; }
   v->x = mem; mem += sz; v->ys = mem; mem += sz; v->y1 = mem; mem += sz; v->atol = mem; mem += sz;
-  v->d5 = mem; mem += sz;
+  v->d5 = mem; mem += sz; v->xlim = mem; mem += sz;
   v->q = mem;
   return 1;
 }
@@ -782,6 +784,10 @@ static void dp_stages_vec(lane_t *lanes, const int *idx, int m, vec_t *v) {
       for (i = 0; i < v->nq; i++) v->q[i * nl + c] = L->qv[i];
       for (i = 0; i < n; i++) v->atol[i * nl + c] = L->r->atol[i];
       v->rtol[c] = L->r->rtol;
+      for (i = 0; i < n; i++) {
+        double b = L->r->x_abs_max[i];
+        v->xlim[i * nl + c] = isfinite(b) ? dmin(b, L->r->divergence_factor * b) : DBL_MAX;
+      }
       L->q_changed = 0;
     }
   }
@@ -877,6 +883,13 @@ static void dp_stages_vec(lane_t *lanes, const int *idx, int m, vec_t *v) {
       v->den[l] += b * b;
     }
   }
+  /* check_states' one pass on y1 for every lane at once: NaN, inf and a bound exceeded all fail
+     |y1_i| <= xlim_i (lane_tail then runs check_states for the status) */
+  nlg_int out_of_bounds[NLG_MAX_LANES] = {0};
+  for (i = 0; i < n; i++) {
+    const int o = i * nl;
+    NLG_SIMD for (l = 0; l < nl; l++) out_of_bounds[l] |= !(fabs(Y1[o + l]) <= v->xlim[o + l]);
+  }
   for (e = 0; e < m; e++) {  /* back to the lane: what lane_tail reads */
     lane_t *L = &lanes[idx[e]];
     int c = idx[e];
@@ -886,6 +899,7 @@ static void dp_stages_vec(lane_t *lanes, const int *idx, int m, vec_t *v) {
     for (i = 0; i < n; i++) { L->y1[i] = Y1[i * nl + c]; L->k[7][i] = K7[i * nl + c]; }
     L->d.d5 = v->d5 + c; L->d.d5_stride = nl;  /* read by lane_tail before the next vector step */
     L->stiff_num = v->num[c]; L->stiff_den = v->den[c];
+    L->y1_in_bounds = !out_of_bounds[c];
     L->vec_tail = 1;
   }
 }
@@ -1043,7 +1057,7 @@ static int lane_tail(lane_t *L) {
   double *st0 = L->sb0; L->sb0 = L->sb1; L->sb1 = st0;
   if (st != ST_OK) { L->st = st; lane_close(L); return 0; }
   r->t_stop = t;
-  st = check_states(c, L->y);
+  st = L->vec_tail && L->y1_in_bounds ? ST_OK : check_states(c, L->y);
   if (st != ST_OK) { L->st = st; lane_close(L); return 0; }
   /* PI control (Hairer's dopri5, beta = 0.04) or elementary control for the 4(3) Rosenbrock pair */
   double fac;
