@@ -480,3 +480,20 @@ def test_a_multi_start_map_resumes_per_point_and_retries_a_failed_start(tmp_path
 def test_a_lateral_start_on_a_model_without_delta_is_refused(compiled):
     with pytest.raises(MapError, match="starts delta0=0.01: model somieski1997 has no lateral state delta"):
         plan_map(compiled("somieski1997"), [10.0], [9e3], starts=parse_starts("delta0=0.01"))
+
+
+def test_a_task_runs_its_points_longest_first_and_records_each_in_its_place(compiled):
+    """compute_chunk puts its points into the SIMD lanes in decreasing Fz (maps.longest_first)
+    and keeps only the metrics' outputs: every point's record is that of simulate at it."""
+    from nlgshimmy.analysis.nonlinear.metrics import MetricOptions
+    from nlgshimmy.analysis.nonlinear.simulate import simulate
+
+    m = compiled("coulomb9")
+    P = np.array([m.param_vector(V=v, Fz=f) for v, f in [(30, 5e4), (60, 2e5), (90, 1e5), (20, 1.5e5)]])
+    np.testing.assert_array_equal(maps.longest_first(m, P), [1, 3, 2, 0])
+    sim, met = SimulationOptions(t_end=3.0, window=1.0), MetricOptions()
+    out = maps.compute_chunk(maps.manifest_path(m), 0, P, sim, met)
+    for i, p in enumerate(P):
+        r = simulate(m, p, sim)
+        np.testing.assert_array_equal(out["metrics"][i], r.metrics(met).values())
+        assert out["n_steps"][i] == r.counters["steps"] and out["t_stop"][i] == r.t_stop

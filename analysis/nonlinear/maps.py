@@ -158,9 +158,10 @@ def compute_chunk(manifest: str, chunk_id: int, P: np.ndarray, sim: SimulationOp
                     "start_classification": np.zeros((k, n), np.int8),
                     "start_n_steps": np.zeros((k, n), np.int64)})
     order = longest_first(model, P)
+    metric_outputs = [o for o in METRIC_OUTPUTS if o in model.output_names]
     for j, start in enumerate(runs):  # the points of a start together: SIMD lanes (simulate_many)
         # only the outputs the metrics read (and the limited ones) are evaluated at the samples
-        done = simulate_many(model, P[order], start.options(sim), outputs=METRIC_OUTPUTS)
+        done = simulate_many(model, P[order], start.options(sim), outputs=metric_outputs)
         for i, r in zip(order.tolist(), done, strict=True):
             m = r.metrics(met)
             if starts:
