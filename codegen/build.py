@@ -584,7 +584,7 @@ def _run_sources(folder: Path, stem: str) -> list[tuple[Path, tuple[str, ...]]]:
     """(source, extra flags) of a library's run part: the generated run functions, the
     emitted right-hand side, the run driver and the CPU probe."""
     return [(folder / f"{stem}.c", ()), (folder / f"{stem}_rhs.c", RHS_CFLAGS),
-            (RUN_DRIVER, ("-fopenmp-simd",)),
+            (RUN_DRIVER, ("-fopenmp-simd", "-fno-trapping-math")),
             (targets.CPU_LEVEL_C, ())]
 
 

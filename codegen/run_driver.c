@@ -560,9 +560,19 @@ typedef struct {
   int vec_tail;                /* the vector step computed dc's fifth row (d.d5) and stiff_num, stiff_den */
   double stiff_num, stiff_den; /* the stiffness test's sums over the states */
   int y1_in_bounds;            /* the vector step found y1 within check_states' bounds */
+  double pi_lg, pi_fac;        /* the vector step's pi_control values for this lane's error */
 } lane_t;
 
 static const double HMIN_REL = 1e-14;
+
+/* Hairer's PI controller, err^0.17 / facold^0.04, in logarithms (lg = ln max(err, 1e-10), fac =
+ * exp(0.17 lg - 0.04 log_facold)): one log and one exp per step instead of two pow, by the inline
+ * kernels of kernels.h so that the vector step computes them for all its lanes in one pass with
+ * the scalar bits (per lane, glibc's log and exp were ~4.6 % of a map's time on AVX-512) */
+NLG_INLINE void pi_control(double err, double log_facold, double *lg, double *fac) {
+  *lg = nlg_klog(dmax(err, 1e-10));
+  *fac = nlg_kexp((0.2 - 0.04 * 0.75) * *lg - 0.04 * log_facold);
+}
 /* stiffness switching (docs/simulation.md): the implicit pair is kept while its steps are at
  * least STIFF_GAIN times the explicit step it took over from (a ROS4 step, f_x, LU and three
  * scalar f, costs about that many Dormand-Prince steps of a run in SIMD lanes); after
@@ -747,6 +757,7 @@ typedef struct {
                                       check_states' bounds per state (DBL_MAX: none) */
   double h[NLG_MAX_LANES], rtol[NLG_MAX_LANES], ss[NLG_MAX_LANES];
   double num[NLG_MAX_LANES], den[NLG_MAX_LANES];  /* the stiffness test's sums */
+  double facold[NLG_MAX_LANES], pi_lg[NLG_MAX_LANES], pi_fac[NLG_MAX_LANES];  /* pi_control's */
   nlg_int bad[NLG_MAX_LANES];
 } vec_t;
 
@@ -779,6 +790,7 @@ static void dp_stages_vec(lane_t *lanes, const int *idx, int m, vec_t *v) {
     int c = idx[e];
     for (i = 0; i < n; i++) { v->y[i * nl + c] = L->y[i]; v->k[1][i * nl + c] = L->k[1][i]; }
     v->h[c] = L->h;
+    v->facold[c] = L->log_facold;
     any_sched |= L->r->n_sched > 0;
     if (L->q_changed) {  /* a new run in this lane (or new parameter terms): its columns */
       for (i = 0; i < v->nq; i++) v->q[i * nl + c] = L->qv[i];
@@ -868,6 +880,12 @@ static void dp_stages_vec(lane_t *lanes, const int *idx, int m, vec_t *v) {
     }
   }
   NLG_SIMD for (l = 0; l < nl; l++) v->ss[l] = sqrt(v->ss[l] / n);  /* the error norms, in one vector op */
+  /* the step controller's log and exp for every lane at once (pi_control's operations, so its
+     bits; a lane whose step fails the error test does not use them: 1 keeps them finite) */
+  NLG_SIMD for (l = 0; l < nl; l++) {
+    double err = v->ss[l] <= 1.0 ? v->ss[l] : 1.0;
+    pi_control(err, v->facold[l], &v->pi_lg[l], &v->pi_fac[l]);
+  }
   /* what lane_tail would compute from k3..k6 and ys, here in vector ops (the same expressions
      in the same order, so the same bits): the dense output's fifth row and the stiffness
      test's sums; then only y1, k7 and these go back to the lanes */
@@ -900,6 +918,7 @@ static void dp_stages_vec(lane_t *lanes, const int *idx, int m, vec_t *v) {
     L->d.d5 = v->d5 + c; L->d.d5_stride = nl;  /* read by lane_tail before the next vector step */
     L->stiff_num = v->num[c]; L->stiff_den = v->den[c];
     L->y1_in_bounds = !out_of_bounds[c];
+    L->pi_lg = v->pi_lg[c]; L->pi_fac = v->pi_fac[c];
     L->vec_tail = 1;
   }
 }
@@ -1062,11 +1081,9 @@ static int lane_tail(lane_t *L) {
   /* PI control (Hairer's dopri5, beta = 0.04) or elementary control for the 4(3) Rosenbrock pair */
   double fac;
   if (d->kind == 0) {
-    /* Hairer's PI controller, err^0.17 / facold^0.04, in logarithms: one log and one exp per
-       step instead of two pow (the pow calls were 5 % of a map's time) (glibc's log and exp:
-       the inline kernels of kernels.h, with their divisions, measured slower here) */
-    double lg = log(dmax(errn, 1e-10));
-    fac = exp((0.2 - 0.04 * 0.75) * lg - 0.04 * L->log_facold);
+    double lg;
+    if (L->vec_tail) { lg = L->pi_lg; fac = L->pi_fac; }  /* (the vector step's, for all lanes at once) */
+    else pi_control(errn, L->log_facold, &lg, &fac);
     fac = dmax(0.1, dmin(5.0, fac / 0.9));
     hnew = h / fac;
     L->log_facold = lg > LOG_ERR_FLOOR ? lg : LOG_ERR_FLOOR;
