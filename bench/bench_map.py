@@ -15,8 +15,8 @@ found. SIMD lanes: the sub-grid's runs one by one (``simulate``) and in lanes
 time ratio, the lane width and vector unit, whether every run is identical and the minor page
 faults per run in lanes (getrusage: a count that moves little with the load); and, under
 callgrind (``bench/instructions.py``, skipped without valgrind or with ``--skip-instructions``),
-the instructions of a 4 x 4 grid's runs in lanes (valgrind hides AVX-512: the x86-64-v3
-library, also 8 lanes), a count that does not move with the machine's load.
+the instructions of a 4 x 4 grid's runs in lanes as a map task runs them (valgrind hides
+AVX-512: the x86-64-v3 library, also 8 lanes), a count that does not move with the machine's load.
 Usage: ``python bench/bench_map.py [--model coulomb9] [--n 50] [--n-per-run 10]
 [--n-speedup N] [--dask] [--skip-baseline] [--starts "psi0=... delta0=..." | --starts none]
 [--only-starts] [--only-lanes] [--repeat 3] [--skip-instructions]``.
@@ -123,13 +123,19 @@ def lanes_vs_scalar(model, n: int, repeat: int) -> None:
 
 
 def lane_instructions(model) -> None:
-    """Instructions of the 4 x 4 grid's runs in lanes, under callgrind."""
+    """Instructions of the 4 x 4 grid's runs in lanes, under callgrind, as a map task runs them
+    (longest first, only the outputs the metrics and limits read)."""
+    from nlgshimmy.analysis.nonlinear.maps import longest_first
+    from nlgshimmy.analysis.nonlinear.metrics import METRIC_OUTPUTS
+
     pts = [(v, f) for v in np.linspace(*V_RANGE, 4) for f in np.linspace(*FZ_RANGE, 4)]
-    got = batch_instructions(model.name, pts)
+    order = longest_first(model, np.array([model.param_vector(V=v, Fz=f) for v, f in pts]))
+    got = batch_instructions(model.name, [pts[i] for i in order],
+                             outputs=[o for o in METRIC_OUTPUTS if o in model.output_names])
     if got is None:
         print("LANE INSTRUCTIONS skipped: valgrind not installed")
         return
-    print(f"LANE INSTRUCTIONS {model.name} 4x4 in lanes ({got['library']}): "
+    print(f"LANE INSTRUCTIONS {model.name} 4x4 in lanes as a map task ({got['library']}): "
           f"{got['instructions'] / 1e6:.1f} M instructions, {got['f_evals']} f evaluations, "
           f"{got['steps']} steps, {got['stiff_steps']} stiff")
 

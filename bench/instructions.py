@@ -29,7 +29,7 @@ m = nlgshimmy.load(a["model"])
 if "points" in a:
     from nlgshimmy.analysis.nonlinear.simulate import simulate_many
     P = [m.param_vector(V=v, Fz=f) for v, f in a["points"]]
-    rs = simulate_many(m, P, SimulationOptions(**a["options"]))
+    rs = simulate_many(m, P, SimulationOptions(**a["options"]), outputs=a.get("outputs"))
 else:
     rs = [simulate(m, m.param_vector(V=a["V"], Fz=a["Fz"]), SimulationOptions(**a["options"]))]
 counters = {k: sum(r.counters[k] for r in rs) for k in rs[0].counters}
@@ -42,10 +42,13 @@ def run_instructions(model: str, V: float, Fz: float, **options) -> dict | None:
     return _counted({"model": model, "V": V, "Fz": Fz, "options": options})
 
 
-def batch_instructions(model: str, points: list[tuple[float, float]], **options) -> dict | None:
+def batch_instructions(model: str, points: list[tuple[float, float]], outputs: list[str] | None = None,
+                       **options) -> dict | None:
     """As :func:`run_instructions` for the runs at points [(V [m/s], Fz [N]), ...] in SIMD
-    lanes (valgrind: the lanes of the measured library, 8 at x86-64-v3); counters summed."""
-    return _counted({"model": model, "points": [list(map(float, p)) for p in points], "options": options})
+    lanes (valgrind: the lanes of the measured library, 8 at x86-64-v3); counters summed.
+    ``outputs``: the outputs the runs keep (``simulate_many``'s argument; None: all)."""
+    return _counted({"model": model, "points": [list(map(float, p)) for p in points], "options": options,
+                     "outputs": outputs})
 
 
 def _counted(job: dict) -> dict | None:
