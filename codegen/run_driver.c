@@ -330,17 +330,22 @@ static int check_states_at(nlg_run_t *r, const double *x) {
   return ST_OK;
 }
 
-/* check_states' bounds: the n_lim states with a finite bound, xlim_at[k] = i, and |x_i| <=
- * xlim[k] iff check_states_at finds no fault there (min(b, factor b) for the bound b) */
+/* the bound of state i in one test: |x_i| <= state_bound(r, i) iff check_states_at finds no
+ * fault in x_i (min(b, factor b) for a finite bound b; DBL_MAX, i.e. finite, for none) */
+static double state_bound(const nlg_run_t *r, int i) {
+  double b = r->x_abs_max[i];
+  return isfinite(b) ? dmin(b, r->divergence_factor * b) : DBL_MAX;
+}
+
+/* check_states' bounds: the n_lim states with a finite bound, xlim_at[k] = i, xlim[k] its bound */
 static void state_bounds(ctx_t *c) {
   const nlg_run_t *r = c->r;
   int i;
   c->n_lim = 0;
   for (i = 0; i < r->n; i++) {
-    double b = r->x_abs_max[i];
-    if (!isfinite(b)) continue;
+    if (!isfinite(r->x_abs_max[i])) continue;
     c->xlim_at[c->n_lim] = i;
-    c->xlim[c->n_lim++] = dmin(b, r->divergence_factor * b);
+    c->xlim[c->n_lim++] = state_bound(r, i);
   }
 }
 
@@ -796,10 +801,7 @@ static void dp_stages_vec(lane_t *lanes, const int *idx, int m, vec_t *v) {
       for (i = 0; i < v->nq; i++) v->q[i * nl + c] = L->qv[i];
       for (i = 0; i < n; i++) v->atol[i * nl + c] = L->r->atol[i];
       v->rtol[c] = L->r->rtol;
-      for (i = 0; i < n; i++) {
-        double b = L->r->x_abs_max[i];
-        v->xlim[i * nl + c] = isfinite(b) ? dmin(b, L->r->divergence_factor * b) : DBL_MAX;
-      }
+      for (i = 0; i < n; i++) v->xlim[i * nl + c] = state_bound(L->r, i);
       L->q_changed = 0;
     }
   }

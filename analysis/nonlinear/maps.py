@@ -384,12 +384,18 @@ def _compute(plan: MapPlan, store: PartialStore | None, workers: int, scheduler:
     failures: list[str] = []
     warm = threading.Thread(target=_warm_up_xarray, name="xarray warm-up", daemon=True)
     n_par = max(workers, 1)
+
+    def warm_up_if_idle(pending: int) -> None:
+        """start the warm-up once a worker idles (fewer tasks left than workers), or at once with
+        one worker (it runs in this process: the warm-up takes another core)"""
+        if warm.ident is None and (n_par == 1 or pending < n_par):
+            warm.start()
+
     if missing.size:
         cs = chunk_size or auto_chunk_size(missing.size, n_par, batch_lanes(plan.model))
         pieces = [missing[i:i + cs] for i in range(0, missing.size, cs)]
         pending = len(pieces)
-        if n_par == 1 or pending < n_par:  # (one worker runs in this process: the warm-up on another core)
-            warm.start()
+        warm_up_if_idle(pending)
         backend = make_backend(workers, scheduler, dask_local, timeout)
         extra = plan.task_args()
         tasks = ((cid, plan.point_params(idx), plan.sim, plan.met, *extra) for cid, idx in enumerate(pieces))
@@ -398,8 +404,7 @@ def _compute(plan: MapPlan, store: PartialStore | None, workers: int, scheduler:
         try:
             for cid, outcome in backend.run(_task(), manifest_path(plan.model), tasks):
                 pending -= 1
-                if pending < n_par and warm.ident is None:
-                    warm.start()  # a worker is idle from now on: its core imports xarray
+                warm_up_if_idle(pending)
                 if isinstance(outcome, ChunkFailure):  # not saved: its points are retried on resume
                     failures.append(f"{_points_text(plan, pieces[cid])}: {outcome.message}")
                     outcome = _failed_records(len(pieces[cid]), plan)
@@ -413,8 +418,7 @@ def _compute(plan: MapPlan, store: PartialStore | None, workers: int, scheduler:
         finally:
             bar.close()
             backend.close()
-    if warm.ident is None:
-        warm.start()
+    warm_up_if_idle(0)
     warm.join()
     shimmy = ShimmyMap(_assemble(plan, done))
     shimmy.n_computed = int(missing.size)
