@@ -25,7 +25,7 @@ from collections import Counter
 import casadi as ca
 
 #: bump when the emitted C changes for the same instructions: part of the content hash
-EMIT_VERSION = "4"
+EMIT_VERSION = "5"
 
 _UNARY = {
     ca.OP_NEG: "(-{0})", ca.OP_EXP: "exp({0})", ca.OP_LOG: "log({0})", ca.OP_SQRT: "sqrt({0})",
@@ -97,7 +97,37 @@ _LANE = {
 }
 
 
-def emit_function(fun: ca.Function, name: str, lanes: bool = False, only: int | None = None) -> str:
+#: the small-angle lane kernels (kernels.h) for the sin and cos of an angle of the structure
+_SMALL = {ca.OP_SIN: "nlg_sin_sl({0},&bad)", ca.OP_COS: "nlg_cos_sl({0},&bad)"}
+
+
+def _angles(ids: list[int], ins: list, operands: list[list[str]]) -> set[str]:
+    """The SSA names that are an angle of the structure: a state (input 0) itself, or a state
+    plus or minus a term of the other inputs and constants (e.g. psi, beta + rake). Their sin and
+    cos are expected within pi/4 of zero (the strut's deflections), where the lane function
+    ``<name>_lanes_small`` takes the small kernel alone."""
+    fixed: set[str] = set()   # no state in it
+    angle: set[str] = set()
+    for k, op in enumerate(ids):
+        v, args = f"v{k}", operands[k]
+        if op == ca.OP_OUTPUT:
+            continue
+        if op == ca.OP_CONST or (op == ca.OP_INPUT and ins[k][0] != 0):
+            fixed.add(v)
+        elif op == ca.OP_INPUT:
+            angle.add(v)
+        elif args and all(a in fixed for a in args):
+            fixed.add(v)
+        elif op in (ca.OP_ADD, ca.OP_SUB) and ((args[0] in angle and args[1] in fixed)
+                                               or (args[0] in fixed and args[1] in angle)):
+            angle.add(v)
+        elif op in (ca.OP_NEG, ca.OP_ASSIGN) and args[0] in angle:
+            angle.add(v)
+    return angle
+
+
+def emit_function(fun: ca.Function, name: str, lanes: bool = False, only: int | None = None,
+                  small_angles: bool = False) -> str:
     """C text of ``fun`` (an SX function) as ``int name(inputs..., outputs...)``.
 
     ``only``: instead ``int name(inputs..., double *r0)`` writing element ``only`` of the first
@@ -107,36 +137,23 @@ def emit_function(fun: ca.Function, name: str, lanes: bool = False, only: int | 
     ``lanes``: instead ``void name(inputs..., outputs..., nlg_int *bad)`` over NLG_LANES points at
     once, every input and output laid out point-minor (element i of lane l at [i NLG_LANES + l]),
     one loop the compiler vectorizes (``#pragma omp simd``); the lane kernels give the scalar
-    function's bits and set ``bad[l]`` where the scalar one would call libm."""
+    function's bits and set ``bad[l]`` where the scalar one would call libm (NLG_BAD_LIBM).
+    ``small_angles`` (with ``lanes``): the sin and cos of an angle of the structure (input 0 holds
+    the states; :func:`_angles`) by the small-angle kernels, which give the same bits within pi/4
+    and set NLG_BAD_RANGE outside it."""
     if not fun.is_a("SXFunction"):
         raise EmitError(f"{fun.name()} is not an SX function")
     def _at(j: int) -> str:
         return f"{j}*NLG_LANES+l" if lanes else str(j)
 
     n = fun.n_instructions()
-    ids = [fun.instruction_id(k) for k in range(n)]
-    ins = [fun.instruction_input(k) for k in range(n)]
-    outs = [fun.instruction_output(k) for k in range(n)]
-    # pass 1: SSA names per instruction, and how often each value is a denominator
-    reg: dict[int, str] = {}
-    const: dict[str, float] = {}
-    operands: list[list[str]] = []
-    denominators: Counter = Counter()
-    for k in range(n):
-        op = ids[k]
-        if op == ca.OP_OUTPUT:
-            operands.append([reg[ins[k][0]]])
-            continue
-        args = [] if op in (ca.OP_CONST, ca.OP_INPUT) else [reg[i] for i in ins[k]]
-        operands.append(args)
-        v = f"v{k}"
-        if op == ca.OP_CONST:
-            const[v] = float(fun.instruction_constant(k))
-        if op == ca.OP_DIV:
-            denominators[args[1]] += 1
-        reg[outs[k][0]] = v
+    ids, ins, outs, operands = _ssa(fun)
+    # how often each value is a denominator
+    const = {f"v{k}": float(fun.instruction_constant(k)) for k in range(n) if ids[k] == ca.OP_CONST}
+    denominators = Counter(operands[k][1] for k in range(n) if ids[k] == ca.OP_DIV)
     shared = {v for v, c in denominators.items() if c > 1 and v not in const}
     needed = None if only is None else _needed(ids, outs, operands, only)
+    angles = _angles(ids, ins, operands) if lanes and small_angles else set()
     lines: list[str] = []
     recips: set[str] = set()
     for k in range(n):
@@ -161,6 +178,8 @@ def emit_function(fun: ca.Function, name: str, lanes: bool = False, only: int | 
         elif op == ca.OP_CONSTPOW:
             e = const.get(args[1])
             expr = (_power(args[0], e) if e is not None else None) or f"pow({args[0]},{args[1]})"
+        elif op in _SMALL and args[0] in angles:
+            expr = _SMALL[op].format(*args)
         elif lanes and op in _LANE:
             expr = _LANE[op].format(*args)
         elif op in _UNARY:
@@ -186,6 +205,33 @@ def emit_function(fun: ca.Function, name: str, lanes: bool = False, only: int | 
     return "\n".join([head, *loop, *lines, "  bad_out[l] = bad;", "  }", "}"]) + "\n"
 
 
+def _ssa(fun: ca.Function) -> tuple[list[int], list, list, list[list[str]]]:
+    """(operation ids, inputs, outputs, operands) of ``fun``'s instructions; the operands are
+    SSA names, v<k> the value of instruction k (work elements are reused, names are not)."""
+    n = fun.n_instructions()
+    ids = [fun.instruction_id(k) for k in range(n)]
+    ins = [fun.instruction_input(k) for k in range(n)]
+    outs = [fun.instruction_output(k) for k in range(n)]
+    reg: dict[int, str] = {}
+    operands: list[list[str]] = []
+    for k in range(n):
+        op = ids[k]
+        if op == ca.OP_OUTPUT:
+            operands.append([reg[ins[k][0]]])
+            continue
+        operands.append([] if op in (ca.OP_CONST, ca.OP_INPUT) else [reg[i] for i in ins[k]])
+        reg[outs[k][0]] = f"v{k}"
+    return ids, ins, outs, operands
+
+
+def small_angle_sites(fun: ca.Function) -> int:
+    """How many sin and cos of ``fun`` take an angle of the structure (:func:`_angles`), i.e. the
+    small-angle kernel in ``<name>_lanes_small``."""
+    ids, ins, _, operands = _ssa(fun)
+    angles = _angles(ids, ins, operands)
+    return sum(1 for op, a in zip(ids, operands, strict=True) if op in _SMALL and a[0] in angles)
+
+
 def _needed(ids: list[int], outs: list, operands: list[list[str]], only: int) -> set[int]:
     """The instructions that element ``only`` of output 0 depends on (its output instruction
     included), by a backward pass over the SSA names v<k>."""
@@ -204,26 +250,34 @@ def _needed(ids: list[int], outs: list, operands: list[list[str]], only: int) ->
 
 def emitted_source(fun: ca.Function, name: str, kernels: str, lanes: bool = True) -> tuple[str, bool]:
     """(C file text, whether ``fun`` was emitted): the kernels, the function and (``lanes``) its
-    lane variant ``<name>_lanes`` (with ``<name>_lanes_n``, its NLG_LANES, and
-    ``<name>_lanes_int_bytes``, the size of its flags' nlg_int), or, when ``fun`` has an
-    operation without C here, stubs of the same names (the scalar one returns 1); and
-    ``<name>_emitted``, 1 or 0."""
-    args = ", ".join([f"const double *a{i}" for i in range(fun.n_in())]
-                     + [f"double *r{i}" for i in range(fun.n_out())])
+    lane variants ``<name>_lanes`` and ``<name>_lanes_small`` (the small-angle kernels at the
+    ``<name>_lanes_small_sites`` sin and cos of an angle; without such sites it calls
+    ``<name>_lanes``), with ``<name>_lanes_n``, their NLG_LANES, and ``<name>_lanes_int_bytes``,
+    the size of their flags' nlg_int; or, when ``fun`` has an operation without C here, stubs of
+    the same names (the scalar one returns 1); and ``<name>_emitted``, 1 or 0."""
+    params = ([f"const double *a{i}" for i in range(fun.n_in())]
+              + [f"double *r{i}" for i in range(fun.n_out())])
+    args = ", ".join(params)
+    sites = small_angle_sites(fun) if lanes else 0
+    call_full = (f"void {name}_lanes_small({args}, nlg_int *bad) {{ {name}_lanes("
+                 + ", ".join([p.rsplit("*", 1)[1] for p in params] + ["bad"]) + "); }\n")
     try:
         body = emit_function(fun, name)
         if lanes:
             body += "\n" + emit_function(fun, f"{name}_lanes", lanes=True)
+            body += "\n" + (emit_function(fun, f"{name}_lanes_small", lanes=True, small_angles=True)
+                            if sites else call_full)
         ok = True
     except EmitError:
         body = f"int {name}({args}) {{ return 1; }}\n"
         if lanes:
-            body += f"void {name}_lanes({args}, nlg_int *bad) {{ (void)bad; }}\n"
-        ok = False
+            body += f"void {name}_lanes({args}, nlg_int *bad) {{ (void)bad; }}\n" + call_full
+        ok, sites = False, 0
     text = f"{kernels}\n{body}\nconst int {name}_emitted = {int(ok)};\n"
     if lanes:
         text += (f"const int {name}_lanes_n = NLG_LANES;\n"
-                 f"const int {name}_lanes_int_bytes = (int)sizeof(nlg_int);\n")
+                 f"const int {name}_lanes_int_bytes = (int)sizeof(nlg_int);\n"
+                 f"const int {name}_lanes_small_sites = {sites};\n")
     return text, ok
 
 

@@ -227,6 +227,11 @@ NLG_INLINE double nlg_fmin(double a, double b) { return (a < b || b != b) ? a : 
  * the caller recomputes such a lane with the scalar right-hand side. Integer work is nlg_int
  * (above). tests/test_kernels.py checks both claims.
  */
+/* the flags a lane kernel sets in *bad: the scalar kernel would call libm (the 0 or 1 of !in);
+ * an argument left the range of a small-angle kernel (nlg_sin_sl, nlg_cos_sl) */
+#define NLG_BAD_LIBM 1
+#define NLG_BAD_RANGE 2
+
 /* sin and cos of the reduced argument of x (both, for every lane) and its quadrant n */
 NLG_INLINE nlg_int nlg_trig_l(double x, nlg_int *bad, double *s, double *c) {
   double a = fabs(x), y, yt;
@@ -250,6 +255,21 @@ NLG_INLINE double nlg_cos_l(double x, nlg_int *bad) {
   nlg_int n = nlg_trig_l(x, bad, &s, &c);
   double r = (n & 1) ? s : c;
   return ((n + 1) & 2) ? -r : r;
+}
+
+/* sin and cos of an argument expected within [-pi/4, pi/4] (emit.py: an angle of the structure,
+ * a state or a state plus a parameter term): the small kernel alone, which is what nlg_sin_l and
+ * nlg_cos_l (and the scalar kernels) compute there, without the reduction and the other kernel;
+ * NLG_BAD_RANGE outside it (NaN too), where the caller evaluates the lanes again with the full
+ * kernels */
+NLG_INLINE double nlg_sin_sl(double x, nlg_int *bad) {
+  *bad |= !(fabs(x) <= 0.7853981633974483) ? NLG_BAD_RANGE : 0;
+  return nlg_ksin(x, 0.0);
+}
+
+NLG_INLINE double nlg_cos_sl(double x, nlg_int *bad) {
+  *bad |= !(fabs(x) <= 0.7853981633974483) ? NLG_BAD_RANGE : 0;
+  return nlg_kcos(x, 0.0);
 }
 
 NLG_INLINE double nlg_atan_l(double x, nlg_int *bad) {

@@ -747,6 +747,7 @@ static void dp_error(lane_t *L) {
 
 /* the lane right-hand side: NLG_LANES points per call, point-minor layout (codegen/emit.py) */
 extern void nlg_rhs_lanes(const double *x, const double *q, double *xdot, nlg_int *bad);
+extern void nlg_rhs_lanes_small(const double *x, const double *q, double *xdot, nlg_int *bad);
 extern const int nlg_rhs_lanes_n;
 /* fewer explicit lanes than this in a stage: the scalar f per lane is cheaper (the lane f in
  * full-width vectors costs about what two scalar f do: coulomb9 8 x 25.5 ns against 176-210 ns
@@ -764,7 +765,28 @@ typedef struct {
   double num[NLG_MAX_LANES], den[NLG_MAX_LANES];  /* the stiffness test's sums */
   double facold[NLG_MAX_LANES], pi_lg[NLG_MAX_LANES], pi_fac[NLG_MAX_LANES];  /* pi_control's */
   nlg_int bad[NLG_MAX_LANES];
+  int full_left;                   /* calls of the full lane f before the small-angle one again */
 } vec_t;
+
+/* after an angle left the small-angle kernels' range: this many calls of the full lane f (a run
+ * beyond pi/4, e.g. a large start or rake angle, pays about one extra call in this many) */
+#define NLG_SMALL_PAUSE 256
+
+/* f of the lanes idx[0..m) at the points in[]: the lane f with the small-angle kernels
+ * (nlg_rhs_lanes_small, codegen/emit.py), and where one of those lanes had an angle beyond pi/4,
+ * all lanes again with the full kernels, which give the same bits; v->bad then flags the lanes
+ * that need the scalar f (libm) */
+static void lane_rhs(vec_t *v, const int *idx, int m, const double *in, double *ks) {
+  int e;
+  if (v->full_left > 0) { v->full_left--; nlg_rhs_lanes(in, v->q, ks, v->bad); return; }
+  nlg_rhs_lanes_small(in, v->q, ks, v->bad);
+  nlg_int range = 0;
+  for (e = 0; e < m; e++) range |= v->bad[idx[e]];
+  if (NLG_UNLIKELY(range & NLG_BAD_RANGE)) {
+    v->full_left = NLG_SMALL_PAUSE;
+    nlg_rhs_lanes(in, v->q, ks, v->bad);
+  }
+}
 
 static int vec_init(vec_t *v, int n, int nq) {
   const int nl = NLG_LANES;
@@ -851,7 +873,7 @@ static void dp_stages_vec(lane_t *lanes, const int *idx, int m, vec_t *v) {
       for (i = 0; i < v->nq; i++) v->q[i * nl + idx[e]] = L->qv[i];
     }
     double *ks = v->k[s];
-    nlg_rhs_lanes(in, v->q, ks, v->bad);
+    lane_rhs(v, idx, m, in, ks);
     nlg_int any_bad = 0;
     for (l = 0; l < nl; l++) any_bad |= v->bad[l];
     for (e = 0; any_bad && e < m; e++) {

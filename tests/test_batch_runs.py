@@ -59,10 +59,19 @@ def _lane_flags(lib, nl: int) -> np.ndarray:
     return np.zeros(nl, dtype=np.int64 if size == 8 else np.int32)
 
 
+def _call_lanes(lib, fname: str, X: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(f, flags) of the lane function ``fname`` at the points X [n, nl] with parameter terms Q."""
+    out, bad = np.zeros_like(X), _lane_flags(lib, X.shape[1])
+    getattr(lib, fname)(X.ctypes.data_as(_D), Q.ctypes.data_as(_D), out.ctypes.data_as(_D),
+                        bad.ctypes.data_as(ctypes.c_void_p))
+    return out, bad
+
+
 @pytest.mark.parametrize("name", model_names())
 def test_lane_rhs_gives_the_scalar_bits_at_every_level(compiled, lane_libraries, rng, name):
-    """nlg_rhs_lanes over NLG_LANES points equals nlg_rhs point by point, bit for bit, for
-    every vector width this CPU has; no lane of realistic points needs the libm fallback."""
+    """nlg_rhs_lanes and nlg_rhs_lanes_small (the small-angle kernels) over NLG_LANES points equal
+    nlg_rhs point by point, bit for bit, for every vector width this CPU has; no lane of
+    realistic points needs the libm fallback or leaves the small angles."""
     from model_points import random_point
 
     m = compiled(name)
@@ -77,16 +86,14 @@ def test_lane_rhs_gives_the_scalar_bits_at_every_level(compiled, lane_libraries,
             pts = [random_point(m, rng) for _ in range(nl)]
             X = np.ascontiguousarray(np.array([x for x, _ in pts]).T)          # [n, nl]
             Q = np.ascontiguousarray(np.array([np.asarray(q(p)).ravel() for _, p in pts]).T)
-            out = np.zeros_like(X)
-            bad = _lane_flags(lib, nl)
-            lib.nlg_rhs_lanes(X.ctypes.data_as(_D), Q.ctypes.data_as(_D), out.ctypes.data_as(_D),
-                              bad.ctypes.data_as(ctypes.c_void_p))
-            assert not bad.any()
-            for j in range(nl):
-                ref = np.zeros(m.n_states)
-                xj, qj = X[:, j].copy(), Q[:, j].copy()
-                lib.nlg_rhs(xj.ctypes.data_as(_D), qj.ctypes.data_as(_D), ref.ctypes.data_as(_D))
-                np.testing.assert_array_equal(out[:, j], ref)
+            for fname in ("nlg_rhs_lanes", "nlg_rhs_lanes_small"):
+                out, bad = _call_lanes(lib, fname, X, Q)
+                assert not bad.any()
+                for j in range(nl):
+                    ref = np.zeros(m.n_states)
+                    xj, qj = X[:, j].copy(), Q[:, j].copy()
+                    lib.nlg_rhs(xj.ctypes.data_as(_D), qj.ctypes.data_as(_D), ref.ctypes.data_as(_D))
+                    np.testing.assert_array_equal(out[:, j], ref)
     if targets.rank(_levels_here()[-1]) >= 3:
         assert max(widths) >= 4   # the lane width follows the CPU's vector unit
 
@@ -126,21 +133,25 @@ def test_emitted_switching_and_outputs_equal_casadis(compiled, lane_libraries, r
             np.testing.assert_allclose(s, s_ref, rtol=1e-14, atol=1e-14 * np.abs(s_ref).max())
 
 
-def test_lanes_flag_the_points_a_scalar_kernel_sends_to_libm(compiled, lane_libraries):
+@pytest.mark.parametrize("name", ["nonlinear5", "coulomb9"])
+def test_lanes_flag_the_points_a_scalar_kernel_sends_to_libm(compiled, lane_libraries, name):
     """A lane whose trig argument leaves the kernel's range is flagged (the driver then uses the
-    scalar f for it); its neighbours are not, and keep the scalar bits."""
-    m = compiled("nonlinear5")
+    scalar f for it); its neighbours are not, and keep the scalar bits. A torsion beyond pi/4
+    is flagged by the small-angle lane function only (the driver then calls the full one)."""
+    m = compiled(name)
     level = _levels_here()[-1]
-    lib = lane_libraries("nonlinear5", level)
+    lib = lane_libraries(name, level)
     nl = ctypes.c_int.in_dll(lib, "nlg_rhs_lanes_n").value
+    assert ctypes.c_int.in_dll(lib, "nlg_rhs_lanes_small_sites").value >= 2  # sin psi, cos psi
     p = m.param_vector()
     x0 = m.equilibrium_guess(p) + 1e-3
     X = np.ascontiguousarray(np.tile(x0[:, None], (1, nl)))
     X[m.state_names.index("psi"), 0] = 1e3   # |psi| > 64 rad: libm's sin and cos
+    X[m.state_names.index("psi"), 1] = 0.8   # beyond pi/4: the full kernels
     Q = np.ascontiguousarray(np.tile(np.asarray(m.casadi_function("q")(p)).ravel()[:, None], (1, nl)))
-    out, bad = np.zeros_like(X), _lane_flags(lib, nl)
-    lib.nlg_rhs_lanes(X.ctypes.data_as(_D), Q.ctypes.data_as(_D), out.ctypes.data_as(_D),
-                      bad.ctypes.data_as(ctypes.c_void_p))
+    _, bad_small = _call_lanes(lib, "nlg_rhs_lanes_small", X, Q)
+    assert bad_small[0] & 2 and bad_small[1] == 2 and not bad_small[2:].any()
+    out, bad = _call_lanes(lib, "nlg_rhs_lanes", X, Q)
     assert bad[0] == 1 and not bad[1:].any()
     for j in range(1, nl):
         ref = np.zeros(m.n_states)
@@ -215,6 +226,19 @@ def test_runs_with_their_own_settings_and_endings_share_lanes(compiled):
     batched = simulate_many(m, P, opts)
     assert batched[5].status == "state-limit"
     for p, o, b in zip(P, opts, batched, strict=True):
+        _same(simulate(m, p, o), b)
+
+
+def test_runs_beyond_the_small_angles_equal_scalar_runs(compiled):
+    """Runs that start at a torsion beyond pi/4 (where the small-angle lane f flags its lanes and
+    the driver evaluates them with the full kernels) share lanes with small-angle runs; each
+    equals its scalar run bit for bit."""
+    m = compiled("coulomb9")
+    P = _grid(m, [30.0, 80.0], [5e4, 1.5e5])
+    P = np.concatenate([P, P, P])
+    opts = [SimulationOptions(t_end=1.0, window=0.5, psi0=0.9 if i % 3 == 0 else 0.02)
+            for i in range(len(P))]
+    for p, o, b in zip(P, opts, simulate_many(m, P, opts), strict=True):
         _same(simulate(m, p, o), b)
 
 

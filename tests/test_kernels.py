@@ -22,6 +22,15 @@ ONE(cos, nlg_cos)
 ONE(atan, nlg_atan)
 void k_pow(const double *x, const double *y, double *k, double *r, long n) {
   for (long i = 0; i < n; i++) { k[i] = nlg_pow(x[i], y[i]); r[i] = pow(x[i], y[i]); } }
+/* a lane kernel (value, flag) beside its scalar kernel */
+#define LANE(name, lane, kernel) void l_##name(const double *x, double *k, double *r, long *bad, \
+  long n) { for (long i = 0; i < n; i++) { nlg_int b = 0; k[i] = lane(x[i], &b); bad[i] = b; \
+  r[i] = kernel(x[i]); } }
+LANE(sin_l, nlg_sin_l, nlg_sin)
+LANE(cos_l, nlg_cos_l, nlg_cos)
+LANE(sin_sl, nlg_sin_sl, nlg_sin)
+LANE(cos_sl, nlg_cos_sl, nlg_cos)
+LANE(atan_l, nlg_atan_l, nlg_atan)
 """
 _D = ctypes.POINTER(ctypes.c_double)
 
@@ -43,6 +52,14 @@ def kernels(tmp_path_factory):
                                   r.ctypes.data_as(_D), ctypes.c_long(args[0].size))
         return k, r
 
+    def lane(name, x):
+        x = np.ascontiguousarray(x, dtype=float)
+        k, r, bad = np.empty_like(x), np.empty_like(x), np.zeros(x.size, dtype=np.int64)
+        getattr(lib, f"l_{name}")(x.ctypes.data_as(_D), k.ctypes.data_as(_D), r.ctypes.data_as(_D),
+                                  bad.ctypes.data_as(ctypes.c_void_p), ctypes.c_long(x.size))
+        return k, r, bad
+
+    call.lane = lane
     return call
 
 
@@ -108,3 +125,29 @@ def test_pow_kernel_accuracy_and_fallback(kernels, rng):
            np.array([1.5, 3.0, 0.5, 0.5, 2.0, 1.0, np.inf, np.nan]))
     ko, ro = kernels("pow", *odd)
     np.testing.assert_array_equal(ko, ro)
+
+
+# the lane kernels' flags (codegen/kernels.h): NLG_BAD_LIBM, NLG_BAD_RANGE
+_LIBM, _RANGE = 1, 2
+
+
+@pytest.mark.parametrize("name, edge, flag", [("sin_l", 64.0, _LIBM), ("cos_l", 64.0, _LIBM),
+                                               ("atan_l", 7.378697629483821e19, _LIBM),
+                                               ("sin_sl", np.pi / 4, _RANGE), ("cos_sl", np.pi / 4, _RANGE)])
+def test_lane_kernels_give_the_scalar_bits_and_flag_their_range(kernels, rng, name, edge, flag):
+    """Within its range a lane kernel returns its scalar kernel's bits, unflagged; beyond it (and
+    at NaN) it sets its flag: NLG_BAD_LIBM where the scalar kernel calls libm, NLG_BAD_RANGE where
+    a small-angle kernel's argument left pi/4 (the run driver then uses the full kernels)."""
+    top = min(edge, 64.0)
+    x = np.concatenate([rng.uniform(-top, top, 100_000), rng.uniform(-0.8, 0.8, 20_000),
+                        _around([np.pi / 4, np.nextafter(np.pi / 4, 1)]), _around([edge])])
+    k, r, bad = kernels.lane(name, x)
+    inside = np.abs(x) <= (np.float64(0.7853981633974483) if flag == _RANGE else edge)
+    if name == "atan_l":
+        inside = np.abs(x) < edge
+    assert inside.sum() > 100_000 and (~inside).sum() >= 6
+    np.testing.assert_array_equal(k[inside], r[inside])
+    assert not bad[inside].any()
+    assert np.all(bad[~inside] == flag)
+    _, _, bn = kernels.lane(name, np.array([np.nan, np.inf, -np.inf]))
+    assert np.all(bn == flag)
