@@ -134,10 +134,11 @@ def emit_function(fun: ca.Function, name: str, lanes: bool = False, only: int | 
     output to r0[0], from the instructions it needs (the same operations as in the whole
     function, reciprocals included, so the same bits).
 
-    ``lanes``: instead ``void name(inputs..., outputs..., nlg_int *bad)`` over NLG_LANES points at
+    ``lanes``: instead ``nlg_int name(inputs..., outputs..., nlg_int *bad)`` over NLG_LANES points at
     once, every input and output laid out point-minor (element i of lane l at [i NLG_LANES + l]),
     one loop the compiler vectorizes (``#pragma omp simd``); the lane kernels give the scalar
-    function's bits and set ``bad[l]`` where the scalar one would call libm (NLG_BAD_LIBM).
+    function's bits and set ``bad[l]`` where the scalar one would call libm (NLG_BAD_LIBM); it
+    returns the OR of the flags (from registers: no reload of ``bad``).
     ``small_angles`` (with ``lanes``): the sin and cos of an angle of the structure (input 0 holds
     the states; :func:`_angles`) by the small-angle kernels, which give the same bits within pi/4
     and set NLG_BAD_RANGE outside it."""
@@ -200,9 +201,11 @@ def emit_function(fun: ca.Function, name: str, lanes: bool = False, only: int | 
     if not lanes:
         head = f"int {name}({', '.join(params)}) {{"
         return "\n".join([head, *lines, "  return 0;", "}"]) + "\n"
-    head = f"void {name}({', '.join([*params, 'nlg_int *restrict bad_out'])}) {{"
-    loop = ["#pragma omp simd", "  for (int l = 0; l < NLG_LANES; l++) {", "  nlg_int bad = 0;"]
-    return "\n".join([head, *loop, *lines, "  bad_out[l] = bad;", "  }", "}"]) + "\n"
+    head = f"nlg_int {name}({', '.join([*params, 'nlg_int *restrict bad_out'])}) {{"
+    loop = ["  nlg_int any = 0;", "#pragma omp simd reduction(|:any)",
+            "  for (int l = 0; l < NLG_LANES; l++) {", "  nlg_int bad = 0;"]
+    return "\n".join([head, *loop, *lines, "  bad_out[l] = bad;", "  any |= bad;", "  }",
+                      "  return any;", "}"]) + "\n"
 
 
 def _ssa(fun: ca.Function) -> tuple[list[int], list, list, list[list[str]]]:
@@ -259,7 +262,7 @@ def emitted_source(fun: ca.Function, name: str, kernels: str, lanes: bool = True
               + [f"double *r{i}" for i in range(fun.n_out())])
     args = ", ".join(params)
     sites = small_angle_sites(fun) if lanes else 0
-    call_full = (f"void {name}_lanes_small({args}, nlg_int *bad) {{ {name}_lanes("
+    call_full = (f"nlg_int {name}_lanes_small({args}, nlg_int *bad) {{ return {name}_lanes("
                  + ", ".join([p.rsplit("*", 1)[1] for p in params] + ["bad"]) + "); }\n")
     try:
         body = emit_function(fun, name)
@@ -271,7 +274,7 @@ def emitted_source(fun: ca.Function, name: str, kernels: str, lanes: bool = True
     except EmitError:
         body = f"int {name}({args}) {{ return 1; }}\n"
         if lanes:
-            body += f"void {name}_lanes({args}, nlg_int *bad) {{ (void)bad; }}\n" + call_full
+            body += f"nlg_int {name}_lanes({args}, nlg_int *bad) {{ (void)bad; return 0; }}\n" + call_full
         ok, sites = False, 0
     text = f"{kernels}\n{body}\nconst int {name}_emitted = {int(ok)};\n"
     if lanes:

@@ -565,10 +565,14 @@ typedef struct {
   int vec_tail;                /* the vector step computed dc's fifth row (d.d5) and stiff_num, stiff_den */
   double stiff_num, stiff_den; /* the stiffness test's sums over the states */
   int y1_in_bounds;            /* the vector step found y1 within check_states' bounds */
+  int col;                     /* where the vector step's columns hold y and k1 (lane_tail): 0 not
+                                  (gather them), COL_KEPT in Y and K1 (a vector step rejected),
+                                  COL_NEXT in Y1 and K7 (one accepted) */
   double pi_lg, pi_fac;        /* the vector step's pi_control values for this lane's error */
 } lane_t;
 
 static const double HMIN_REL = 1e-14;
+enum { COL_NONE = 0, COL_KEPT = 1, COL_NEXT = 2 };
 
 /* Hairer's PI controller, err^0.17 / facold^0.04, in logarithms (lg = ln max(err, 1e-10), fac =
  * exp(0.17 lg - 0.04 log_facold)): one log and one exp per step instead of two pow, by the inline
@@ -746,8 +750,8 @@ static void dp_error(lane_t *L) {
 }
 
 /* the lane right-hand side: NLG_LANES points per call, point-minor layout (codegen/emit.py) */
-extern void nlg_rhs_lanes(const double *x, const double *q, double *xdot, nlg_int *bad);
-extern void nlg_rhs_lanes_small(const double *x, const double *q, double *xdot, nlg_int *bad);
+extern nlg_int nlg_rhs_lanes(const double *x, const double *q, double *xdot, nlg_int *bad);
+extern nlg_int nlg_rhs_lanes_small(const double *x, const double *q, double *xdot, nlg_int *bad);
 extern const int nlg_rhs_lanes_n;
 /* fewer explicit lanes than this in a stage: the scalar f per lane is cheaper (the lane f in
  * full-width vectors costs about what two scalar f do: coulomb9 8 x 25.5 ns against 176-210 ns
@@ -766,6 +770,7 @@ typedef struct {
   double facold[NLG_MAX_LANES], pi_lg[NLG_MAX_LANES], pi_fac[NLG_MAX_LANES];  /* pi_control's */
   nlg_int bad[NLG_MAX_LANES];
   int full_left;                   /* calls of the full lane f before the small-angle one again */
+  double *mem;                     /* the one block of the arrays (which trade places) */
 } vec_t;
 
 /* after an angle left the small-angle kernels' range: this many calls of the full lane f (a run
@@ -776,16 +781,16 @@ typedef struct {
  * (nlg_rhs_lanes_small, codegen/emit.py), and where one of those lanes had an angle beyond pi/4,
  * all lanes again with the full kernels, which give the same bits; v->bad then flags the lanes
  * that need the scalar f (libm) */
-static void lane_rhs(vec_t *v, const int *idx, int m, const double *in, double *ks) {
+static nlg_int lane_rhs(vec_t *v, const int *idx, int m, const double *in, double *ks) {
   int e;
-  if (v->full_left > 0) { v->full_left--; nlg_rhs_lanes(in, v->q, ks, v->bad); return; }
-  nlg_rhs_lanes_small(in, v->q, ks, v->bad);
-  nlg_int range = 0;
-  for (e = 0; e < m; e++) range |= v->bad[idx[e]];
+  if (v->full_left > 0) { v->full_left--; return nlg_rhs_lanes(in, v->q, ks, v->bad); }
+  nlg_int any = nlg_rhs_lanes_small(in, v->q, ks, v->bad), range = 0;  /* any: all columns' */
+  for (e = 0; any && e < m; e++) range |= v->bad[idx[e]];  /* the runs' columns only */
   if (NLG_UNLIKELY(range & NLG_BAD_RANGE)) {
     v->full_left = NLG_SMALL_PAUSE;
-    nlg_rhs_lanes(in, v->q, ks, v->bad);
+    any = nlg_rhs_lanes(in, v->q, ks, v->bad);
   }
+  return any;
 }
 
 static int vec_init(vec_t *v, int n, int nq) {
@@ -796,6 +801,7 @@ static int vec_init(vec_t *v, int n, int nq) {
   size_t sz = (size_t)n * (size_t)nl;
   double *mem = (double *)calloc(sz * 14 + (size_t)(nq > 0 ? nq : 1) * (size_t)nl, sizeof(double));
   if (!mem) return 0;
+  v->mem = mem;
   v->y = mem; mem += sz;
   for (j = 1; j <= 7; j++) { v->k[j] = mem; mem += sz; }
   v->x = mem; mem += sz; v->ys = mem; mem += sz; v->y1 = mem; mem += sz; v->atol = mem; mem += sz;
@@ -812,10 +818,17 @@ static void dp_stages_vec(lane_t *lanes, const int *idx, int m, vec_t *v) {
   int e, i, l, s;
   const double *h = v->h;
   int any_sched = 0;
+  /* y <- y1 and k1 <- k7 of the lanes whose last vector step was accepted, by trading the arrays
+     (COL_NEXT); the others' y and k1 are copied into their columns */
+  double *tr = v->y; v->y = v->y1; v->y1 = tr;
+  tr = v->k[1]; v->k[1] = v->k[7]; v->k[7] = tr;
   for (e = 0; e < m; e++) {
     lane_t *L = &lanes[idx[e]];
     int c = idx[e];
-    for (i = 0; i < n; i++) { v->y[i * nl + c] = L->y[i]; v->k[1][i * nl + c] = L->k[1][i]; }
+    if (L->col == COL_KEPT)  /* its y and k1 were in Y and K1: now in Y1 and K7 */
+      for (i = 0; i < n; i++) { v->y[i * nl + c] = v->y1[i * nl + c]; v->k[1][i * nl + c] = v->k[7][i * nl + c]; }
+    else if (L->col != COL_NEXT)
+      for (i = 0; i < n; i++) { v->y[i * nl + c] = L->y[i]; v->k[1][i * nl + c] = L->k[1][i]; }
     v->h[c] = L->h;
     v->facold[c] = L->log_facold;
     any_sched |= L->r->n_sched > 0;
@@ -873,9 +886,7 @@ static void dp_stages_vec(lane_t *lanes, const int *idx, int m, vec_t *v) {
       for (i = 0; i < v->nq; i++) v->q[i * nl + idx[e]] = L->qv[i];
     }
     double *ks = v->k[s];
-    lane_rhs(v, idx, m, in, ks);
-    nlg_int any_bad = 0;
-    for (l = 0; l < nl; l++) any_bad |= v->bad[l];
+    nlg_int any_bad = lane_rhs(v, idx, m, in, ks);
     for (e = 0; any_bad && e < m; e++) {
       lane_t *L = &lanes[idx[e]];
       int c = idx[e];
@@ -1019,6 +1030,7 @@ static int lane_tail(lane_t *L) {
   double *y = L->y, *y1 = L->y1, *ys = L->ys, **k = L->k;
   dense_t *d = &L->d;
   int stiff = L->stiff;
+  L->col = L->vec_tail ? COL_KEPT : COL_NONE;  /* y and k1 stay (a rejection, a layer's redo) */
   if (!(errn <= 1.0)) {
     r->rejected++;
     if (!isfinite(errn)) hnew = 0.25 * h;
@@ -1098,6 +1110,7 @@ static int lane_tail(lane_t *L) {
   L->y = y1; L->y1 = y;
   double *kt = k[1]; k[1] = k[7]; k[7] = kt;
   double *st0 = L->sb0; L->sb0 = L->sb1; L->sb1 = st0;
+  if (L->vec_tail) L->col = COL_NEXT;
   if (st != ST_OK) { L->st = st; lane_close(L); return 0; }
   r->t_stop = t;
   st = L->vec_tail && L->y1_in_bounds ? ST_OK : check_states(c, L->y);
@@ -1182,7 +1195,7 @@ long nlg_run_batch(nlg_run_t *runs, long count, const double *x0, const double *
     }
     if (!any) break;
   }
-  free(v.y);  /* vec_init's one block */
+  free(v.mem);
   return count;
 }
 
