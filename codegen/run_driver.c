@@ -259,14 +259,14 @@ static void dense_ensure(dense_t *d) {
 
 /* Dormand-Prince: Hairer's coefficients r1..r5; a Rosenbrock step stores r5 = 0, which is
  * the cubic Hermite interpolant of (y0, h f0, y1, h f1) */
-static double dense_at(const dense_t *d, int n, int i, double th) {
+NLG_INLINE double dense_at(const dense_t *d, int n, int i, double th) {
   const double *c = d->c;
   double t1 = 1.0 - th;
   return c[i] + th * (c[n + i] + t1 * (c[2 * n + i] + th * (c[3 * n + i] + t1 * c[4 * n + i])));
 }
 
 /* d/dtheta of the dense output */
-static double dense_slope(const dense_t *d, int n, int i, double th) {
+NLG_INLINE double dense_slope(const dense_t *d, int n, int i, double th) {
   const double *c = d->c;
   double r2 = c[n + i], r3 = c[2 * n + i], r4 = c[3 * n + i], r5 = c[4 * n + i];
   double q = r3 + th * (r4 + (1 - th) * r5);
