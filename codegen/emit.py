@@ -138,7 +138,7 @@ def emit_function(fun: ca.Function, name: str, lanes: bool = False, only: int | 
     once, every input and output laid out point-minor (element i of lane l at [i NLG_LANES + l]),
     one loop the compiler vectorizes (``#pragma omp simd``); the lane kernels give the scalar
     function's bits and set ``bad[l]`` where the scalar one would call libm (NLG_BAD_LIBM); it
-    returns the OR of the flags (from registers: no reload of ``bad``).
+    returns the OR of the flags (an ``omp simd`` reduction; the caller scans ``bad`` only if set).
     ``small_angles`` (with ``lanes``): the sin and cos of an angle of the structure (input 0 holds
     the states; :func:`_angles`) by the small-angle kernels, which give the same bits within pi/4
     and set NLG_BAD_RANGE outside it."""
