@@ -57,7 +57,12 @@ RUN_CFLAGS = ("-fno-semantic-interposition", "-fno-math-errno", "-ffp-contract=o
 #: (no OpenMP runtime); -fno-trapping-math lets the vectorizer if-convert the lane kernels'
 #: selects (the compiler may then evaluate both arms: the values are the same, only the
 #: floating-point exception flags, which nothing reads, may differ)
-RHS_CFLAGS = ("-fopenmp-simd", "-fno-trapping-math")
+#: -fschedule-insns -fsched-pressure: x86 gcc does not schedule before register allocation by
+#: default, and the emitted functions are one basic block each (coulomb9's lane f: ~1,200
+#: instructions), which then runs its dependency chains one after another; scheduled (with the
+#: register pressure in view) the lane f took 22.4-24.6 against 28.7-31.6 ns a point on AVX-512
+#: (calls in a chain, as a step's stages are), the same bits (docs/codegen.md)
+RHS_CFLAGS = ("-fopenmp-simd", "-fno-trapping-math", "-fschedule-insns", "-fsched-pressure")
 #: -Bsymbolic: the run driver's calls of f_q, f_x, out, sw bind to this library's own
 #: functions even if another loaded library exports the same names
 LDFLAGS = ("-shared", "-Wl,-Bsymbolic")
