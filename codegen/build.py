@@ -61,8 +61,12 @@ RUN_CFLAGS = ("-fno-semantic-interposition", "-fno-math-errno", "-ffp-contract=o
 #: default, and the emitted functions are one basic block each (coulomb9's lane f: ~1,200
 #: instructions), which then runs its dependency chains one after another; scheduled (with the
 #: register pressure in view) the lane f took 22.4-24.6 against 28.7-31.6 ns a point on AVX-512
-#: (calls in a chain, as a step's stages are), the same bits (docs/codegen.md)
-RHS_CFLAGS = ("-fopenmp-simd", "-fno-trapping-math", "-fschedule-insns", "-fsched-pressure")
+#: (calls in a chain, as a step's stages are), and the run driver with them a 128-point map
+#: task 3-5 % less time; the same bits (scheduling reorders, it does not change an operation)
+SCHED_CFLAGS = ("-fschedule-insns", "-fsched-pressure")
+RHS_CFLAGS = ("-fopenmp-simd", "-fno-trapping-math", *SCHED_CFLAGS)
+#: added for the run driver: its lane loops (as the emitted lane f's) and the scheduling
+DRIVER_CFLAGS = ("-fopenmp-simd", "-fno-trapping-math", *SCHED_CFLAGS)
 #: -Bsymbolic: the run driver's calls of f_q, f_x, out, sw bind to this library's own
 #: functions even if another loaded library exports the same names
 LDFLAGS = ("-shared", "-Wl,-Bsymbolic")
@@ -212,7 +216,8 @@ def _sympy_version() -> str:
 
 
 def _flags_text() -> str:
-    return (f"cflags={CFLAGS};run_cflags={RUN_CFLAGS};rhs_cflags={RHS_CFLAGS};ldflags={LDFLAGS};"
+    return (f"cflags={CFLAGS};run_cflags={RUN_CFLAGS};rhs_cflags={RHS_CFLAGS};"
+            f"driver_cflags={DRIVER_CFLAGS};ldflags={LDFLAGS};"
             f"run={RUN_FUNCTIONS};parts={ANALYSIS_PARTS};levels={targets.LEVELS}")
 
 
@@ -589,7 +594,7 @@ def _run_sources(folder: Path, stem: str) -> list[tuple[Path, tuple[str, ...]]]:
     """(source, extra flags) of a library's run part: the generated run functions, the
     emitted right-hand side, the run driver and the CPU probe."""
     return [(folder / f"{stem}.c", ()), (folder / f"{stem}_rhs.c", RHS_CFLAGS),
-            (RUN_DRIVER, ("-fopenmp-simd", "-fno-trapping-math")),
+            (RUN_DRIVER, DRIVER_CFLAGS),
             (targets.CPU_LEVEL_C, ())]
 
 
