@@ -53,10 +53,10 @@ CFLAGS = ("-O2", "-fPIC")
 #: -fno-math-errno: sqrt is one instruction (no errno branch); -ffp-contract=off: no level fuses a
 #: multiply and an add, so every target level gives the same bits (codegen/targets.py)
 RUN_CFLAGS = ("-fno-semantic-interposition", "-fno-math-errno", "-ffp-contract=off")
-#: added for the emitted right-hand side: -fopenmp-simd honours its lane loop's ``omp simd``
-#: (no OpenMP runtime); -fno-trapping-math lets the vectorizer if-convert the lane kernels'
-#: selects (the compiler may then evaluate both arms: the values are the same, only the
-#: floating-point exception flags, which nothing reads, may differ)
+#: added for the emitted right-hand side and the run driver: -fopenmp-simd honours their lane
+#: loops' ``omp simd`` (no OpenMP runtime); -fno-trapping-math lets the vectorizer if-convert
+#: the lane kernels' selects (the compiler may then evaluate both arms: the values are the
+#: same, only the floating-point exception flags, which nothing reads, may differ)
 #: -fschedule-insns -fsched-pressure: x86 gcc does not schedule before register allocation by
 #: default, and the emitted functions are one basic block each (coulomb9's lane f: ~1,200
 #: instructions), which then runs its dependency chains one after another; scheduled (with the
@@ -65,8 +65,6 @@ RUN_CFLAGS = ("-fno-semantic-interposition", "-fno-math-errno", "-ffp-contract=o
 #: task 3-5 % less time; the same bits (scheduling reorders, it does not change an operation)
 SCHED_CFLAGS = ("-fschedule-insns", "-fsched-pressure")
 RHS_CFLAGS = ("-fopenmp-simd", "-fno-trapping-math", *SCHED_CFLAGS)
-#: added for the run driver: its lane loops (as the emitted lane f's) and the scheduling
-DRIVER_CFLAGS = ("-fopenmp-simd", "-fno-trapping-math", *SCHED_CFLAGS)
 #: -Bsymbolic: the run driver's calls of f_q, f_x, out, sw bind to this library's own
 #: functions even if another loaded library exports the same names
 LDFLAGS = ("-shared", "-Wl,-Bsymbolic")
@@ -216,8 +214,7 @@ def _sympy_version() -> str:
 
 
 def _flags_text() -> str:
-    return (f"cflags={CFLAGS};run_cflags={RUN_CFLAGS};rhs_cflags={RHS_CFLAGS};"
-            f"driver_cflags={DRIVER_CFLAGS};ldflags={LDFLAGS};"
+    return (f"cflags={CFLAGS};run_cflags={RUN_CFLAGS};rhs_cflags={RHS_CFLAGS};ldflags={LDFLAGS};"
             f"run={RUN_FUNCTIONS};parts={ANALYSIS_PARTS};levels={targets.LEVELS}")
 
 
@@ -594,7 +591,7 @@ def _run_sources(folder: Path, stem: str) -> list[tuple[Path, tuple[str, ...]]]:
     """(source, extra flags) of a library's run part: the generated run functions, the
     emitted right-hand side, the run driver and the CPU probe."""
     return [(folder / f"{stem}.c", ()), (folder / f"{stem}_rhs.c", RHS_CFLAGS),
-            (RUN_DRIVER, DRIVER_CFLAGS),
+            (RUN_DRIVER, RHS_CFLAGS),
             (targets.CPU_LEVEL_C, ())]
 
 
