@@ -154,12 +154,16 @@ class ResponseMetrics:
         return [getattr(self, n) for n in METRIC_NAMES]
 
 
-def half_peak_to_peak(signal: np.ndarray) -> float:
-    """Half the peak-to-peak value of ``signal`` (its amplitude, same unit)."""
-    signal = np.asarray(signal, dtype=float)
-    if signal.size == 0:
+def half_peak_to_peak(signal: np.ndarray, *more: np.ndarray) -> float:
+    """Half the peak-to-peak value of ``signal`` (its amplitude, same unit), over ``more``
+    values too (e.g. refined extrema: the same as of their concatenation, without the copy)."""
+    parts = [a for a in (np.asarray(x, dtype=float) for x in (signal, *more)) if a.size]
+    if not parts:
         raise ValueError("amplitude of an empty signal")
-    return 0.5 * float(np.max(signal) - np.min(signal))
+    hi, lo = [float(a.max()) for a in parts], [float(a.min()) for a in parts]
+    if any(map(math.isnan, hi)):  # as np.max of their concatenation: NaN wins
+        return math.nan
+    return 0.5 * (max(hi) - min(lo))
 
 
 def crossing_frequency(t: np.ndarray, signal: np.ndarray) -> float:
@@ -246,33 +250,35 @@ def response_metrics(result, options: MetricOptions | None = None) -> ResponseMe
     o = options or MetricOptions()
     if result.status != "ok":
         return _nan_metrics(result.status, o)
-    w = result.window_mask()
+    # the window as a slice (the samples' times increase): the same samples as
+    # result.window_mask(), each taken once as a contiguous copy
+    w = slice(int(np.searchsorted(result.t, result.window_start - 1e-12)), None)
     t = result.t[w]
     names = result.state_names
 
     extrema = getattr(result, "extrema", None) or {}
     t0 = result.window_start - 1e-12
+    windows, refinements = {}, {}  # each state's window and refined extrema, taken once
 
     def win(name):
-        return result.x[names.index(name)][w] if name in names else None
+        if name not in windows:
+            windows[name] = np.ascontiguousarray(result.x[names.index(name)][w]) if name in names else None
+        return windows[name]
 
     def refined(name):
         """extrema (t, x) in the window refined on the dense output, or None"""
-        if name not in extrema:
-            return None
-        te, xe = (np.asarray(a, dtype=float) for a in extrema[name])
-        keep = te >= t0
-        return te[keep], xe[keep]
-
-    def with_extrema(name):
-        s = win(name)
-        ext = refined(name)
-        return s if ext is None else np.concatenate([s, ext[1]])
+        if name not in refinements:
+            refinements[name] = None
+            if name in extrema:
+                te, xe = (np.asarray(a, dtype=float) for a in extrema[name])
+                keep = te >= t0
+                refinements[name] = te[keep], xe[keep]
+        return refinements[name]
 
     lg = _gear_length(result, w) if ("delta" in names or "beta" in names) else math.nan
     amps = {}
     for dof in ("psi", "delta", "beta", "eta"):
-        amps[dof] = half_peak_to_peak(with_extrema(dof)) if dof in names else math.nan
+        amps[dof] = half_peak_to_peak(win(dof), *(refined(dof) or ())[1:]) if dof in names else math.nan
     stroke = {d: _stroke_amplitude(result, w, win(d), lg, refined(d)) if d in names else math.nan
               for d in ("delta", "beta")}
     eta = win("eta")
@@ -304,26 +310,25 @@ def _grew(result) -> bool:
     False when the start is unknown."""
     if result.options is None:
         return False
-    peak = max(float(np.max(np.abs(result.x[result.state_names.index(d)])))
-               for d in ("psi", "delta") if d in result.state_names)
+    rows = [result.x[result.state_names.index(d)] for d in ("psi", "delta") if d in result.state_names]
+    peak = max(max(float(x.max()), -float(x.min())) for x in rows)  # max |x|, no temporary
     start = max(abs(result.options.psi0), abs(getattr(result.options, "delta0", 0.0)))
     return peak > DECAY_PEAK_FACTOR * start
 
 
-def _stroke_amplitude(result, w: np.ndarray, s: np.ndarray, lg, ext) -> float:
+def _stroke_amplitude(result, w: slice, s: np.ndarray, lg, ext) -> float:
     """Half peak-to-peak of s * l_g [m]; the refined extrema count with l_g interpolated at
     their times (l_g varies slowly, with the stroke)."""
-    values = s * lg
-    if ext is not None and ext[0].size:
-        lg_e = np.interp(ext[0], result.t[w], lg) if np.ndim(lg) else lg
-        values = np.concatenate([values, ext[1] * lg_e])
-    return half_peak_to_peak(values)
+    if ext is None or not ext[0].size:
+        return half_peak_to_peak(s * lg)
+    lg_e = np.interp(ext[0], result.t[w], lg) if np.ndim(lg) else lg
+    return half_peak_to_peak(s * lg, ext[1] * lg_e)
 
 
-def _gear_length(result, w: np.ndarray):
+def _gear_length(result, w: slice):
     """l_g(t) over the window [m]: the ``lg`` output, else the ``lg0`` parameter."""
     if "lg" in result.output_names:
-        return result.y[result.output_names.index("lg")][w]
+        return np.ascontiguousarray(result.y[result.output_names.index("lg")][w])
     if result.p is not None and "lg0" in result.param_names:
         return result.p[result.param_names.index("lg0")]
     raise ValueError(f"model {result.model}: neither an 'lg' output nor an 'lg0' parameter for strokes")

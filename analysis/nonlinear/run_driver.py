@@ -138,18 +138,18 @@ def _ptr(a: np.ndarray | None, ctype=_D):
     return None if a is None else a.ctypes.data_as(ctype)
 
 
-class _Buffers:
-    """One run's ``_Run`` record and the arrays it points into (they must outlive the call)."""
+class _Shared:
+    """What every run with one DriverSettings shares: its checked arrays (they must outlive the
+    calls) and a record holding all but each run's own arrays. A map task's 128 runs share one
+    (building the arrays and the record per run took ~2 % of the task's time)."""
 
-    def __init__(self, model, s: DriverSettings, inputs=None, samples=None):
-        n, npar = model.n_states, model.n_params
+    def __init__(self, model, s: DriverSettings):
+        n = model.n_states
         nsw = len(getattr(model.entry, "switching_names", []) or [])
+        self.n = n
         self.y_index = sampled_outputs(model, s)
         self.ny = ny = len(model.output_names) if self.y_index is None else self.y_index.size
         self.ts = ts = np.ascontiguousarray(s.t_samples, dtype=float)
-        k = ts.size
-        # samples: (xs [k, n], ys [k, max(ny, 1)]) from run_many's reused block, else the run's own
-        self.xs, self.ys = samples if samples is not None else (np.zeros((k, n)), np.zeros((k, max(ny, 1))))
         self.atol = np.ascontiguousarray(s.atol, dtype=float)
         self.xmax = np.ascontiguousarray(s.x_abs_max if s.x_abs_max is not None else np.full(n, np.inf),
                                          float)
@@ -157,24 +157,39 @@ class _Buffers:
                                          float)
         self.ext_idx = np.ascontiguousarray(s.ext_states, dtype=np.intc)
         self.cap = cap = max(int(s.ext_cap), 1)
-        self.ext_t = np.zeros((max(self.ext_idx.size, 1), cap))
-        self.ext_x = np.zeros(self.ext_t.shape)  # calloc: pages never written cost nothing (zeros_like fills)
-        self.ext_n = np.zeros(max(self.ext_idx.size, 1), dtype=np.int_)
         self.record = _Run(
-            n=n, np=npar, ny=ny, nsw=nsw, t0=0.0, t_end=float(s.t_end), h0=float(s.h0),
+            n=n, np=model.n_params, ny=ny, nsw=nsw, t0=0.0, t_end=float(s.t_end), h0=float(s.h0),
             hmax=float(s.hmax), rtol=float(s.rtol), atol=_ptr(self.atol), max_steps=int(s.max_steps),
             stiff_mode=STIFF_MODES[s.stiff_mode], layers=int(bool(s.layers)),
-            layer_margin=float(s.layer_margin), layer_step=float(s.layer_step), n_samples=k,
-            t_samples=_ptr(ts), x_samples=_ptr(self.xs), y_samples=_ptr(self.ys),
-            y_index=_ptr(self.y_index, _I),
+            layer_margin=float(s.layer_margin), layer_step=float(s.layer_step), n_samples=ts.size,
+            t_samples=_ptr(ts), y_index=_ptr(self.y_index, _I),
             x_abs_max=_ptr(self.xmax), divergence_factor=float(s.divergence_factor),
             y_min=_ptr(self.ymin), n_ext=self.ext_idx.size, ext_index=_ptr(self.ext_idx, _I),
-            ext_t0=float(s.ext_t0), ext_cap=cap, ext_t=_ptr(self.ext_t), ext_x=_ptr(self.ext_x),
-            ext_count=_ptr(self.ext_n, _L))
+            ext_t0=float(s.ext_t0), ext_cap=cap)
+
+
+class _Buffers:
+    """One run's ``_Run`` record and the arrays it points into (they must outlive the call)."""
+
+    def __init__(self, model, s: DriverSettings, inputs=None, samples=None, shared: _Shared | None = None):
+        sh = self.shared = shared or _Shared(model, s)
+        self.ny, self.ts, self.ext_idx, self.cap = sh.ny, sh.ts, sh.ext_idx, sh.cap
+        k = sh.ts.size
+        # samples: (xs [k, n], ys [k, max(ny, 1)]) from run_many's reused block, else the run's own
+        if samples is None:
+            samples = np.zeros((k, sh.n)), np.zeros((k, max(sh.ny, 1)))
+        self.xs, self.ys = samples
+        # written before read (the routine zeroes the counts): np.zeros would cost a memset of
+        # each run's ~0.6 MB once malloc serves these from its heap (after the first batch)
+        self.ext_t = np.empty((max(self.ext_idx.size, 1), self.cap))
+        self.ext_x = np.empty(self.ext_t.shape)
+        self.ext_n = np.zeros(max(self.ext_idx.size, 1), dtype=np.int_)
+        self.record = r = _Run.from_buffer_copy(sh.record)
+        r.x_samples, r.y_samples = _ptr(self.xs), _ptr(self.ys)
+        r.ext_t, r.ext_x, r.ext_count = _ptr(self.ext_t), _ptr(self.ext_x), _ptr(self.ext_n, _L)
         self.schedule = None
         if inputs is not None:
             self.schedule = knots, idx, vals = schedule_arrays(model, inputs)
-            r = self.record
             r.n_knots, r.n_sched = knots.size, idx.size
             r.knot_t, r.sched_index, r.sched_values = _ptr(knots), _ptr(idx, _I), _ptr(vals)
 
@@ -229,8 +244,14 @@ def run_many(model, P: np.ndarray, X0: np.ndarray, s) -> list[DriverResult]:
         raise ValueError(f"run_many: {len(settings)} settings for {k} runs")
     if k == 0:
         return []
-    blocks = _sample_blocks(model, [(int(np.size(si.t_samples)), _n_sampled(model, si)) for si in settings])
-    bufs = [_Buffers(model, si, samples=blk) for si, blk in zip(settings, blocks, strict=True)]
+    shared: dict[int, _Shared] = {}  # by id: the settings objects live through the call
+    for si in settings:
+        if id(si) not in shared:
+            shared[id(si)] = _Shared(model, si)
+    runs = [shared[id(si)] for si in settings]
+    blocks = _sample_blocks(model, [(sh.ts.size, sh.ny) for sh in runs])
+    bufs = [_Buffers(model, si, samples=blk, shared=sh)
+            for si, blk, sh in zip(settings, blocks, runs, strict=True)]
     records = (_Run * k)(*(b.record for b in bufs))
     lib.nlg_run_batch(records, ctypes.c_long(k), _ptr(X0), _ptr(P))
     return [b.result(r) for b, r in zip(bufs, records, strict=True)]
@@ -252,10 +273,6 @@ def sampled_outputs(model, s: DriverSettings) -> np.ndarray | None:
         raise ValueError(f"DriverSettings.outputs = {s.outputs!r}: distinct output indices in [0, {ny}) "
                          f"of {model.name}'s outputs {model.output_names} are needed")
     return idx
-
-
-def _n_sampled(model, s: DriverSettings) -> int:
-    return len(model.output_names) if s.outputs is None else len(s.outputs)
 
 
 def _sample_blocks(model, sizes: list[tuple[int, int]]) -> list[tuple[np.ndarray, np.ndarray]]:
