@@ -40,6 +40,17 @@ def test_amplitude_is_half_peak_to_peak_independent_of_offset():
     assert half_peak_to_peak(s) == pytest.approx(0.07, rel=1e-4)
 
 
+def test_amplitude_over_several_parts_is_that_of_their_concatenation():
+    rng = np.random.default_rng(3)
+    a, b, empty = rng.normal(size=500), rng.normal(scale=3.0, size=7), np.zeros(0)
+    assert half_peak_to_peak(a, b) == half_peak_to_peak(np.concatenate([a, b]))
+    assert half_peak_to_peak(a, empty) == half_peak_to_peak(a)
+    assert half_peak_to_peak(empty, b) == half_peak_to_peak(b)
+    assert math.isnan(half_peak_to_peak(a, np.array([1.0, math.nan])))  # as np.max: NaN wins
+    with pytest.raises(ValueError, match="empty"):
+        half_peak_to_peak(empty, empty)
+
+
 def test_crossing_frequency_of_a_sine():
     f0 = 13.77
     assert crossing_frequency(T, np.sin(2 * np.pi * f0 * T + 1.0) + 0.5) == pytest.approx(f0, rel=1e-4)
