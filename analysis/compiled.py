@@ -16,7 +16,14 @@ import casadi as ca
 import numpy as np
 
 from ..model.own_parameters import OwnParameter, base_of, baseline, is_own, lift, own_family
-from ..model.parameters import ParameterError, ParameterSet, ParameterSpec, load_parameter_set, specs_of
+from ..model.parameters import (
+    ParameterError,
+    ParameterSet,
+    ParameterSpec,
+    did_you_mean,
+    load_parameter_set,
+    specs_of,
+)
 
 
 class LibraryError(RuntimeError):
@@ -252,8 +259,8 @@ class CompiledModel:
             known = set(specs_of(self.family))
             bad = [u for u in unused if u not in known]
             what = "unknown parameter(s)" if bad else "parameter(s) not used by this model"
-            raise ParameterError(f"{what} {unused} for model {self.name}; "
-                                 f"it uses {self.param_names}")
+            raise ParameterError(f"{what} {unused} for model {self.name}"
+                                 f"{did_you_mean(bad, self.param_names)}; it uses {self.param_names}")
         if overrides:
             pset = pset.with_values(**overrides)
         return np.array(pset.vector(self.param_names), dtype=float)

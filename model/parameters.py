@@ -12,6 +12,7 @@ Errors always name the offending parameter and its valid range.
 
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
 from collections.abc import Iterable, Mapping
@@ -26,6 +27,16 @@ PARAMS_DIR = Path(__file__).parent / "params"
 
 class ParameterError(ValueError):
     """Raised on an unknown parameter, an out-of-range value or a malformed file."""
+
+
+def did_you_mean(unknown: Iterable[str], known: Iterable[str]) -> str:
+    """" (did you mean 'mu'?)" for the names in ``unknown`` close to one in ``known`` (a typo
+    in --set or a parameter file), else ''."""
+    known = list(known)
+    hints = [(u, m[0]) for u in unknown if (m := difflib.get_close_matches(u, known, n=1))]
+    if len(hints) == 1:
+        return f" (did you mean {hints[0][1]!r}?)"
+    return " (did you mean " + ", ".join(f"{m!r} for {u!r}" for u, m in hints) + "?)" if hints else ""
 
 
 @dataclass(frozen=True)
@@ -194,8 +205,8 @@ class ParameterSet:
         unknown = sorted(set(self.values) - set(specs))
         if unknown:
             raise ParameterError(
-                f"unknown parameter(s) {unknown} for family {self.family!r}; "
-                f"known: {list(specs)}"
+                f"unknown parameter(s) {unknown} for family {self.family!r}"
+                f"{did_you_mean(unknown, specs)}; known: {list(specs)}"
             )
         missing = [n for n in specs if n not in self.values]
         if missing:
@@ -210,7 +221,8 @@ class ParameterSet:
             return self.values[name]
         except KeyError:
             raise ParameterError(
-                f"unknown parameter {name!r}; known: {list(self.values)}"
+                f"unknown parameter {name!r}{did_you_mean([name], self.values)}; "
+                f"known: {list(self.values)}"
             ) from None
 
     @property
@@ -222,8 +234,8 @@ class ParameterSet:
         unknown = sorted(set(overrides) - set(self.values))
         if unknown:
             raise ParameterError(
-                f"unknown parameter(s) {unknown} for family {self.family!r}; "
-                f"known: {list(self.values)}"
+                f"unknown parameter(s) {unknown} for family {self.family!r}"
+                f"{did_you_mean(unknown, self.values)}; known: {list(self.values)}"
             )
         vals = dict(self.values)
         vals.update({k: float(self._specs[k].check(v)) for k, v in overrides.items()})

@@ -34,8 +34,23 @@ def test_every_spec_has_unit_and_description():
 def test_override_and_unknown_name():
     ps = load_parameter_set("seed-table1").with_values(k_psi=4e5)
     assert ps["k_psi"] == 4e5
-    with pytest.raises(ParameterError, match="unknown parameter.*k_spi"):
+    with pytest.raises(ParameterError, match=r"unknown parameter.*k_spi.*did you mean 'k_psi'\?"):
         ps.with_values(k_spi=1.0)
+
+
+def test_a_misspelt_parameter_is_named_with_the_closest_one():
+    import nlgshimmy
+
+    m = nlgshimmy.load("coulomb9")
+    with pytest.raises(ParameterError, match=r"\['v_epss'\] for model coulomb9 \(did you mean 'v_eps'\?\)"):
+        m.param_vector(v_epss=1e-4)
+    with pytest.raises(ParameterError, match=r"did you mean 'c_delta' for 'c_delt', 'mu' for 'muu'\?"):
+        m.param_vector(muu=0.1, c_delt=1.0)
+    with pytest.raises(ParameterError) as err:
+        m.param_vector(zzz=1.0)
+    assert "did you mean" not in str(err.value)
+    with pytest.raises(ParameterError, match=r"unknown parameter 'c_delt' \(did you mean 'c_delta'\?\)"):
+        load_parameter_set("seed-table1")["c_delt"]
 
 
 @pytest.mark.parametrize("name,value,match", [
