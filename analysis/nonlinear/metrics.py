@@ -278,7 +278,9 @@ def response_metrics(result, options: MetricOptions | None = None) -> ResponseMe
     lg = _gear_length(result, w) if ("delta" in names or "beta" in names) else math.nan
     amps = {}
     for dof in ("psi", "delta", "beta", "eta"):
-        amps[dof] = half_peak_to_peak(win(dof), *(refined(dof) or ())[1:]) if dof in names else math.nan
+        ext = refined(dof) if dof in names else None  # the window's samples and refined extrema
+        amps[dof] = (half_peak_to_peak(win(dof), *([] if ext is None else [ext[1]])) if dof in names
+                     else math.nan)
     stroke = {d: _stroke_amplitude(result, w, win(d), lg, refined(d)) if d in names else math.nan
               for d in ("delta", "beta")}
     eta = win("eta")
