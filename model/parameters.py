@@ -34,9 +34,11 @@ def did_you_mean(unknown: Iterable[str], known: Iterable[str]) -> str:
     in --set or a parameter file), else ''."""
     known = list(known)
     hints = [(u, m[0]) for u in unknown if (m := difflib.get_close_matches(u, known, n=1))]
+    if not hints:
+        return ""
     if len(hints) == 1:
         return f" (did you mean {hints[0][1]!r}?)"
-    return " (did you mean " + ", ".join(f"{m!r} for {u!r}" for u, m in hints) + "?)" if hints else ""
+    return " (did you mean " + ", ".join(f"{m!r} for {u!r}" for u, m in hints) + "?)"
 
 
 @dataclass(frozen=True)

@@ -173,7 +173,6 @@ class _Buffers:
 
     def __init__(self, model, s: DriverSettings, inputs=None, samples=None, shared: _Shared | None = None):
         sh = self.shared = shared or _Shared(model, s)
-        self.ny, self.ts, self.ext_idx, self.cap = sh.ny, sh.ts, sh.ext_idx, sh.cap
         k = sh.ts.size
         # samples: (xs [k, n], ys [k, max(ny, 1)]) from run_many's reused block, else the run's own
         if samples is None:
@@ -181,9 +180,9 @@ class _Buffers:
         self.xs, self.ys = samples
         # written before read (the routine zeroes the counts): np.zeros would cost a memset of
         # each run's ~0.6 MB once malloc serves these from its heap (after the first batch)
-        self.ext_t = np.empty((max(self.ext_idx.size, 1), self.cap))
+        self.ext_t = np.empty((max(sh.ext_idx.size, 1), sh.cap))
         self.ext_x = np.empty(self.ext_t.shape)
-        self.ext_n = np.zeros(max(self.ext_idx.size, 1), dtype=np.int_)
+        self.ext_n = np.zeros(max(sh.ext_idx.size, 1), dtype=np.int_)
         self.record = r = _Run.from_buffer_copy(sh.record)
         r.x_samples, r.y_samples = _ptr(self.xs), _ptr(self.ys)
         r.ext_t, r.ext_x, r.ext_count = _ptr(self.ext_t), _ptr(self.ext_x), _ptr(self.ext_n, _L)
@@ -195,16 +194,16 @@ class _Buffers:
 
     def result(self, r: _Run) -> DriverResult:
         """The results of the finished run ``r`` (this record, or its copy in a batch)."""
-        done = int(r.n_samples_done)
+        sh, done = self.shared, int(r.n_samples_done)
         extrema = {}
-        for e, i in enumerate(self.ext_idx.tolist()):
+        for e, i in enumerate(sh.ext_idx.tolist()):
             c = int(self.ext_n[e])
-            if c <= self.cap:
+            if c <= sh.cap:
                 extrema[i] = (self.ext_t[e, :c].copy(), self.ext_x[e, :c].copy())
         counters = {name: int(getattr(r, name)) for name in COUNTER_NAMES}
         # views, not copies: a map's runs write ~1.2 MB of samples each, and copying them (to
         # fresh pages) cost ~1/3 of the page faults of simulate_many (bench/bench_map.py)
-        return DriverResult(self.ts[:done], self.xs[:done].T, self.ys[:done, :self.ny].T,
+        return DriverResult(sh.ts[:done], self.xs[:done].T, self.ys[:done, :sh.ny].T,
                             STATUSES[r.status], REASONS[r.reason], int(r.which), float(r.value),
                             float(r.t_stop), counters, extrema)
 
