@@ -236,7 +236,7 @@ def _map_argv(out: Path, *more: str) -> list[str]:
             "--out", str(out), *more]
 
 
-def _start_map(out: Path, *more: str, session: bool = False) -> subprocess.Popen:
+def _start_map(out: Path, *more: str, session: bool = False, env: dict | None = None) -> subprocess.Popen:
     """The map command in a subprocess; output to files (orphans would hold pipes open). With
     ``session`` it leads a process group of its own, as a job in a terminal does."""
     log = out.parent / f"{out.name}.log"
@@ -244,7 +244,7 @@ def _start_map(out: Path, *more: str, session: bool = False) -> subprocess.Popen
         # SIGINT as in a terminal: a test run started in the background of a non-interactive
         # shell (`cmd &`) inherits SIGINT ignored, and Python then never raises KeyboardInterrupt
         return subprocess.Popen(_map_argv(out, *more), stdout=fh, stderr=subprocess.STDOUT,
-                                start_new_session=session,
+                                start_new_session=session, env=env,
                                 preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
@@ -295,6 +295,36 @@ def test_sigterm_keeps_finished_chunks_and_leaves_no_process(tmp_path):
     for f in kept:  # finished chunks are whole and carry the map's settings
         with np.load(f) as z:
             assert json.loads(str(z["fingerprint"]))["model"] == "nonlinear5"
+
+
+def test_ctrl_c_while_the_workers_start_leaves_no_traceback_nor_process(tmp_path):
+    """A Ctrl-C that lands while the pool's workers are still starting (slow imports on a
+    loaded machine; here a sitecustomize that sleeps in every spawned process) stops the map
+    like any other, without a KeyboardInterrupt traceback from a starting worker."""
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(
+        "import sys, time\nif any('spawn_main' in a for a in sys.argv):\n    time.sleep(6)\n")
+    path = [str(site), *filter(None, [os.environ.get("PYTHONPATH")])]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(path))
+    out = tmp_path / "m"
+    proc = _start_map(out, session=True, env=env)
+    kids: set[int] = set()
+    try:
+        deadline = time.monotonic() + 60
+        while len(kids := {k for k in _children(proc.pid)
+                           if b"spawn_main" in Path(f"/proc/{k}/cmdline").read_bytes()}) < 2:
+            assert proc.poll() is None and time.monotonic() < deadline, (tmp_path / "m.log").read_text()
+            time.sleep(0.1)
+        os.killpg(proc.pid, signal.SIGINT)  # the workers sleep in their start
+        proc.wait(timeout=60)
+    finally:
+        proc.kill()
+        left = _gone_within(kids, 20)
+    err = (tmp_path / "m.log").read_text()
+    assert proc.returncode == 130 and "interrupted" in err, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert not left, "processes left behind after Ctrl-C"
 
 
 @pytest.mark.parametrize("backend", [[], ["--dask"]], ids=["processes", "dask"])

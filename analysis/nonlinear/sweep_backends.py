@@ -144,9 +144,11 @@ class ProcessBackend:
         ctx = mp.get_context("spawn")  # no fork of a process holding CasADi / threads
         pool = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_init_worker,
                                    initargs=(manifest, os.getpid()))
-        with single_threaded_libraries_in_children():  # the workers start on the first submits
-            futures = {pool.submit(task, manifest, cid, *args): cid for cid, *args in chunks}
+        futures = {}
         try:
+            # the workers start on the first submits; a Ctrl-C meanwhile is raised after them
+            with _sigint_deferred_in_children(), single_threaded_libraries_in_children():
+                futures = {pool.submit(task, manifest, cid, *args): cid for cid, *args in chunks}
             for fut in as_completed(futures):
                 exc = fut.exception()
                 yield futures[fut], (fut.result() if exc is None else _failure(exc))
@@ -307,11 +309,35 @@ def single_threaded_libraries_in_children():
 
 
 @contextlib.contextmanager
+def _sigint_deferred_in_children():
+    """SIGINT blocked while the process pool's workers start: they inherit the signal mask
+    (spawned: across exec too) and never receive SIGINT, so Ctrl-C, which signals the whole
+    process group, reaches only the map process, which cancels the tasks and stops the workers
+    (instead of a KeyboardInterrupt traceback from a worker still importing on a loaded
+    machine). A Ctrl-C during the block stays pending and is raised here when it ends. Not in
+    a thread other than the main one (no signals there); SIG_IGN where signal masks are not
+    available (a Ctrl-C during the block is then lost)."""
+    if not hasattr(signal, "pthread_sigmask"):
+        with _sigint_ignored_in_children():
+            yield
+        return
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+@contextlib.contextmanager
 def _sigint_ignored_in_children():
     """SIGINT ignored while the local cluster's processes start: they inherit that (spawned or
     forked), so Ctrl-C, which signals the whole process group, reaches only the map process,
     which cancels the tasks and closes the cluster (instead of a KeyboardInterrupt traceback
-    from every worker process). A Ctrl-C during the cluster's start (seconds) is ignored too.
+    from every worker process). A Ctrl-C during the cluster's start (seconds) is ignored too
+    (deferred, as for the pool, it would be raised in the middle of the client's set-up).
     Not in a thread other than the main one (no signals there)."""
     if threading.current_thread() is not threading.main_thread():
         yield
